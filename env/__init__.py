@@ -1,0 +1,21 @@
+"""The MuJoCo ARTER walking-excavator environment (model, gymnasium env, wrappers, expert).
+
+Heavy names (ArterEnv, ...) are imported lazily so that ``env.config`` and ``env.joints``
+stay cheap for the manifest layer.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from env.config import EnvConfig
+
+__all__ = ["ArterEnv", "EnvConfig"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "ArterEnv":
+        from env.arter_env import ArterEnv
+
+        return ArterEnv
+    raise AttributeError(f"module 'env' has no attribute {name!r}")

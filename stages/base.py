@@ -1,0 +1,109 @@
+"""The contract between the pipeline and a stage backend.
+
+A backend is a plain class: ``Backend(config)`` then ``backend.run(ctx) -> StageOutput``.
+It never imports Prefect; ``pipeline/`` builds the :class:`StageContext`, maps per-item
+work through ``ctx.map`` (which the flows route through the manifest's task runner) and
+writes the returned :class:`StageOutput` into ``results.<stage>`` under the manifest lock.
+
+Registries map a manifest ``backend`` name to ``"module:Class"`` strings so that reading
+a manifest (validate, status, show) imports no backend module (and so no mujoco/torch).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, ClassVar, Protocol, Sequence, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class StageError(RuntimeError):
+    """A failure with a one-line, user-facing message (no traceback is shown for it)."""
+
+
+class StageOutput(BaseModel):
+    """What a backend returns; the pipeline stores it as ``results.<stage>``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    data: dict[str, Any] = Field(default_factory=dict, description="Stage payload (demos, trees).")
+    metrics: dict[str, Any] = Field(default_factory=dict, description="What `arter evaluate` prints.")
+    artifacts: dict[str, str] = Field(
+        default_factory=dict, description="name -> path relative to the manifest file."
+    )
+    node_updates: dict[str, dict[str, dict[str, Any]]] = Field(
+        default_factory=dict,
+        description="demo_id -> node_id -> {field: value}, merged into results.segment trees "
+        "(fields: annotation, reward, option).",
+    )
+
+
+def serial_map(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+    return [fn(item) for item in items]
+
+
+@dataclass
+class StageContext:
+    """Everything a backend may read. Paths are absolute; ``rel`` makes manifest-relative ones."""
+
+    stage: str
+    config: Any  # this stage's pydantic config (the manifest's stages.<stage>)
+    manifest: Any  # the validated pipeline.manifest.Manifest (read-only by convention)
+    manifest_dir: Path
+    run_dir: Path
+    seed: int
+    results: dict[str, Any] = field(default_factory=dict)  # results.<stage> as plain dicts
+    map: Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]] = serial_map
+    log: Callable[[str], None] = print
+    workers: int = 1
+
+    @property
+    def stage_dir(self) -> Path:
+        path = self.run_dir / self.stage
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+
+    @property
+    def env_config(self) -> Any:
+        return self.manifest.env
+
+    def rel(self, path: Path | str) -> str:
+        """A path relative to the manifest file, POSIX style, as artifacts are stored."""
+        return Path(os.path.relpath(Path(path).resolve(), self.manifest_dir.resolve())).as_posix()
+
+    def abs(self, rel_path: str) -> Path:
+        """The absolute path of an artifact stored relative to the manifest file."""
+        return (self.manifest_dir / rel_path).resolve()
+
+    def upstream(self, stage: str) -> dict[str, Any]:
+        """The stored result of an upstream stage, or a StageError naming what is missing."""
+        res = self.results.get(stage)
+        if not res or res.get("status") != "ok":
+            raise StageError(f"stage {self.stage!r} needs results.{stage}, which is missing: "
+                             f"run `arter run MANIFEST --stage {stage}` first")
+        return res
+
+
+class Backend(Protocol):
+    name: ClassVar[str]
+    version: ClassVar[str]  # bump when results would change for the same config
+
+    def __init__(self, config: Any) -> None: ...
+
+    def run(self, ctx: StageContext) -> StageOutput: ...
+
+
+def load_backend(registry: dict[str, str], name: str) -> type:
+    """Import the backend class a registry names; a one-line StageError if unknown."""
+    try:
+        target = registry[name]
+    except KeyError:
+        raise StageError(f"unknown backend {name!r}; known: {', '.join(sorted(registry))}") from None
+    module, _, cls = target.partition(":")
+    return getattr(importlib.import_module(module), cls)
