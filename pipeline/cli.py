@@ -1,0 +1,252 @@
+"""The ``arter`` command line (also ``python -m pipeline``).
+
+Every error reaches the user as one line on stderr and a non-zero exit: 2 for bad input
+(an invalid manifest, a missing upstream result, a bad expression), 1 for a stage that ran
+and failed. ``ARTER_DEBUG=1`` shows tracebacks instead. ``validate``, ``schema``,
+``status`` and ``show`` never import Prefect, torch or MuJoCo, so they answer at once;
+only ``run`` imports the flows.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+from pipeline.errors import ManifestError
+from stages.base import StageError
+
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+app = typer.Typer(
+    name="arter",
+    help="Subtask discovery and option training for ARTER stepping: run and inspect manifests.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+
+
+class Failed(Exception):
+    """A stage ran and failed (exit 1), as opposed to bad input (exit 2)."""
+
+
+def _echo_err(line: str) -> None:
+    typer.echo(line, err=True)
+
+
+@app.command()
+def validate(
+    manifests: list[Path] = typer.Argument(..., help="Manifest files to check."),
+) -> None:
+    """Check manifests: exit 0 when all are valid, else 2 with `FILE: json.path: message` lines."""
+    from pipeline.store import load_manifest
+
+    bad = False
+    for path in manifests:
+        try:
+            load_manifest(path)
+        except ManifestError as exc:
+            bad = True
+            for line in exc.lines():
+                _echo_err(line)
+        else:
+            typer.echo(f"{path}: ok")
+    if bad:
+        raise typer.Exit(EXIT_BAD_INPUT)
+
+
+@app.command()
+def schema(
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write to this file."),
+) -> None:
+    """Print the manifest's JSON Schema (manifests/schema.json is this output)."""
+    from pipeline.manifest import json_schema
+
+    text = json.dumps(json_schema(), indent=2) + "\n"
+    if output is None:
+        sys.stdout.write(text)
+    else:
+        from pipeline.store import write_atomic
+
+        write_atomic(output, text)
+
+
+@app.command()
+def status(
+    manifest: Path = typer.Argument(..., help="Manifest file."),
+    as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout."),
+) -> None:
+    """Per stage: not configured, missing, up to date, stale (why), failed (error), running."""
+    from pipeline.fingerprint import stage_states
+    from pipeline.store import load_manifest
+
+    loaded = load_manifest(manifest)
+    states = stage_states(loaded.manifest)
+    if as_json:
+        payload = {"manifest": str(manifest), "stages": {s.stage: s.as_dict() for s in states}}
+        sys.stdout.write(json.dumps(payload) + "\n")
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    colours = {"up to date": "green", "stale": "yellow", "failed": "red", "missing": "cyan",
+               "running": "magenta", "not configured": "dim"}
+    table = Table(title=f"{manifest} ({loaded.manifest.name})")
+    for column in ("stage", "backend", "state", "why / error", "finished"):
+        table.add_column(column)
+    for s in states:
+        colour = colours.get(s.state, "")
+        table.add_row(s.stage, s.backend or "-", f"[{colour}]{s.state}[/{colour}]",
+                      "; ".join(s.reasons) or "-", (s.finished or "-")[:19])
+    Console().print(table)
+
+
+@app.command()
+def show(manifest: Path = typer.Argument(..., help="Manifest file.")) -> None:
+    """The manifest as a tree: config summary, stage states and the segment trees."""
+    from rich.console import Console
+
+    from pipeline.show import manifest_tree
+    from pipeline.store import load_manifest
+
+    Console().print(manifest_tree(load_manifest(manifest)))
+
+
+@app.command()
+def evaluate(
+    manifest: Path = typer.Argument(..., help="Manifest file."),
+    stage: str = typer.Option(..., "--stage", "-s", help="Stage whose metrics to print."),
+    as_json: bool = typer.Option(False, "--json", help="Exactly one JSON object on stdout."),
+) -> None:
+    """Print a stage's metrics (results.<stage>.metrics)."""
+    from pipeline.store import load_manifest
+    from stages import STAGE_ORDER
+
+    if stage not in STAGE_ORDER:
+        raise StageError(f"unknown stage {stage!r}; stages: {', '.join(STAGE_ORDER)}")
+    result = load_manifest(manifest).manifest.results.get(stage)
+    if result is None:
+        raise StageError(f"{manifest}: results.{stage} is missing: run "
+                         f"`arter run {manifest} --stage {stage}` first")
+    if result.status != "ok":
+        raise Failed(f"{manifest}: results.{stage} is {result.status}: {result.error or ''}")
+    if as_json:
+        sys.stdout.write(json.dumps(result.metrics) + "\n")
+        return
+    if not result.metrics:
+        typer.echo(f"{stage}: no metrics")
+    for key, value in result.metrics.items():
+        typer.echo(f"{key}: {json.dumps(value)}")
+
+
+@app.command("check-reward")
+def check_reward(expression: str = typer.Argument(..., help="A reward or termination expression.")
+                 ) -> None:
+    """Check a reward expression: prints `ok` and the features it uses, or why it is refused."""
+    try:
+        from stages.reward.expression import ExpressionError, check_expression
+    except ImportError:
+        raise StageError("the reward expression checker (stages.reward.expression) "
+                         "is not installed") from None
+    try:
+        features = check_expression(expression)
+    except ExpressionError as exc:
+        raise StageError(f"invalid expression: {exc}") from None
+    typer.echo("ok " + " ".join(features))
+
+
+@app.command()
+def run(
+    manifest: Path = typer.Argument(..., help="Manifest file."),
+    stage: Optional[list[str]] = typer.Option(
+        None, "--stage", "-s", help="Run only this stage (repeatable); default: all configured."),
+    force: bool = typer.Option(False, "--force", "-f", help="Rerun up-to-date stages too."),
+    wait: bool = typer.Option(False, "--wait", help="Wait for another run of this manifest."),
+) -> None:
+    """Run the stages as Prefect flows; up-to-date stages are skipped unless --force."""
+    from pipeline.execute import select_stages
+    from pipeline.fingerprint import stage_states
+    from pipeline.store import load_manifest, run_lock
+
+    loaded = load_manifest(manifest)  # bad input fails here, before any lock or server
+    chosen = select_stages(loaded, stage)
+    if not chosen:
+        typer.echo(f"{manifest}: no stages configured; nothing to run")
+        return
+    with run_lock(manifest, wait=wait):
+        loaded = load_manifest(manifest)
+        chosen = select_stages(loaded, stage)
+        states = {s.stage: s.state for s in stage_states(loaded.manifest)}
+        if not force and all(states[s] == "up to date" for s in chosen):
+            for s in chosen:
+                typer.echo(f"{s}: up to date, skipped")
+            return
+        _run_flows(manifest, chosen, force)
+
+
+def _run_flows(manifest: Path, chosen: list[str], force: bool) -> None:
+    from pipeline.server import LocalPrefectServer
+
+    with LocalPrefectServer() as server:
+        if server.started:
+            typer.echo(f"Prefect server for this run: {server.api_url} "
+                       f"(started in {server.startup_s:.1f} s)")
+        from pipeline.flows import pipeline_flow
+
+        state = pipeline_flow(str(manifest), stages=chosen, force=force, return_state=True)
+        if state.is_failed():
+            error: Any = state.result(raise_on_failure=False)
+            raise Failed(str(error) if isinstance(error, BaseException) else "pipeline failed")
+        for name, outcome in state.result().items():
+            typer.echo(f"{name}: {outcome}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: one line and a non-zero exit for every error, never a traceback."""
+    debug = os.environ.get("ARTER_DEBUG") == "1"
+    try:
+        code = app(args=argv, prog_name="arter", standalone_mode=False)
+        if isinstance(code, int) and code:
+            sys.exit(code)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except SystemExit:
+        raise
+    except Failed as exc:
+        if debug:
+            raise
+        _echo_err(f"arter: failed: {_one_line(exc)}")
+        sys.exit(EXIT_FAILED)
+    except ManifestError as exc:
+        if debug:
+            raise
+        for line in exc.lines():
+            _echo_err(line)
+        sys.exit(EXIT_BAD_INPUT)
+    except KeyboardInterrupt:
+        _echo_err("arter: interrupted")
+        sys.exit(130)
+    except BaseException as exc:  # the CLI boundary: everything else is one line too
+        if debug:
+            raise
+        import click
+
+        if isinstance(exc, click.exceptions.Abort):
+            _echo_err("arter: aborted")
+            sys.exit(130)
+        if isinstance(exc, click.ClickException):
+            _echo_err(f"arter: {_one_line(exc.format_message())}")
+            sys.exit(exc.exit_code if exc.exit_code else EXIT_BAD_INPUT)
+        prefix = "arter: error" if isinstance(exc, StageError) else f"arter: {type(exc).__name__}"
+        _echo_err(f"{prefix}: {_one_line(exc)}")
+        sys.exit(EXIT_BAD_INPUT if isinstance(exc, (StageError, OSError)) else EXIT_FAILED)
+
+
+def _one_line(value: object) -> str:
+    return " ".join(str(value).split())

@@ -1,0 +1,215 @@
+"""Running one stage against a manifest file, with no Prefect involved.
+
+:func:`run_stage` is what each Prefect stage flow calls (the flow supplies a ``map`` that
+goes through the task runner, a logger and its flow run id); called directly it runs the
+backend in-process with a serial map, which is how the orchestration overhead is measured.
+It decides skip/run from fingerprints, checks upstream results, records ``running``, runs
+the backend, and writes ``results.<stage>`` (ok or failed) and a history entry under the
+manifest lock, touching nothing else in the file.
+"""
+
+from __future__ import annotations
+
+import traceback
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from pipeline import registry
+from pipeline.fingerprint import UPSTREAM, fingerprint_of, stage_inputs
+from pipeline.manifest import HistoryEntry, StageResult
+from pipeline.store import LoadedManifest, load_manifest, update_manifest
+from stages import STAGE_ORDER
+from stages.base import StageContext, StageError, StageOutput, serial_map
+
+#: The tree-node field each stage owns in ``results.segment`` (through ``node_updates``).
+NODE_FIELDS: dict[str, str] = {"annotate": "annotation", "reward": "reward", "train": "option"}
+
+Mapper = Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]]
+
+
+@dataclass
+class StageOutcome:
+    stage: str
+    status: str  # "ok", "skipped", "failed"
+    message: str = ""
+
+
+def _now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+def check_upstream(loaded: LoadedManifest, stage: str) -> None:
+    for name in UPSTREAM[stage]:
+        check_upstream_one(loaded, stage, name)
+
+
+def is_up_to_date(loaded: LoadedManifest, stage: str) -> bool:
+    result = loaded.manifest.results.get(stage)
+    inputs = stage_inputs(loaded.manifest, stage)
+    return (result is not None and result.status == "ok" and inputs is not None
+            and result.fingerprint == fingerprint_of(inputs))
+
+
+def _merge_node_updates(raw: dict[str, Any], stage: str,
+                        updates: dict[str, dict[str, dict[str, Any]]]) -> None:
+    """Write this stage's field on the segment trees' nodes (and clear its old values)."""
+    field = NODE_FIELDS.get(stage)
+    if field is None:
+        if updates:
+            raise StageError(f"stage {stage!r} may not send node_updates")
+        return
+    demos = (((raw.get("results") or {}).get("segment") or {}).get("data") or {}).get("demos")
+    if not isinstance(demos, dict):
+        if updates:
+            raise StageError(f"stage {stage!r} sent node_updates but results.segment has no trees")
+        return
+
+    def nodes(tree: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        found, todo = {}, [tree]
+        while todo:
+            node = todo.pop()
+            found[node["id"]] = node
+            todo.extend(node.get("children") or [])
+        return found
+
+    for entry in demos.values():
+        for node in nodes(entry["tree"]).values() if isinstance(entry, dict) and "tree" in entry \
+                else ():
+            node.pop(field, None)
+    for demo_id, node_map in updates.items():
+        if demo_id not in demos or "tree" not in demos[demo_id]:
+            raise StageError(f"stage {stage!r}: node_updates names unknown demo {demo_id!r}")
+        by_id = nodes(demos[demo_id]["tree"])
+        for node_id, values in node_map.items():
+            if node_id not in by_id:
+                raise StageError(f"stage {stage!r}: node_updates names unknown node "
+                                 f"{node_id!r} of {demo_id!r}")
+            extra = set(values) - {field}
+            if extra:
+                raise StageError(f"stage {stage!r} may only set node field {field!r}, "
+                                 f"not {', '.join(sorted(extra))}")
+            by_id[node_id].update(values)
+
+
+def _record(path: Path, stage: str, result: StageResult, forced: bool,
+            node_updates: dict[str, dict[str, dict[str, Any]]] | None = None) -> None:
+    entry = HistoryEntry(
+        stage=stage, status=result.status, fingerprint=result.fingerprint,  # type: ignore[arg-type]
+        backend=result.backend, backend_version=result.backend_version, forced=forced,
+        started=result.started, finished=result.finished, flow_run_id=result.flow_run_id,
+        error=result.error,
+    )
+
+    def change(raw: dict[str, Any]) -> None:
+        raw.setdefault("results", {})[stage] = result.model_dump(mode="json")
+        if node_updates is not None:
+            _merge_node_updates(raw, stage, node_updates)
+        raw.setdefault("history", []).append(entry.model_dump(mode="json"))
+
+    update_manifest(path, change)
+
+
+def _mark_running(path: Path, stage: str, result: StageResult) -> None:
+    def change(raw: dict[str, Any]) -> None:
+        raw.setdefault("results", {})[stage] = result.model_dump(mode="json")
+        field = NODE_FIELDS.get(stage)
+        if field:  # the old node values belong to the result being replaced
+            _merge_node_updates(raw, stage, {})
+
+    update_manifest(path, change)
+
+
+def run_stage(
+    manifest_path: str | Path,
+    stage: str,
+    force: bool = False,
+    map_fn: Mapper = serial_map,
+    log: Callable[[str], None] = print,
+    flow_run_id: str | None = None,
+    workers: int | None = None,
+) -> StageOutcome:
+    """Run (or skip) one stage and record its result; a failing backend yields ``failed``.
+
+    Problems with the manifest itself or missing upstream results raise StageError before
+    anything is written.
+    """
+    path = Path(manifest_path)
+    loaded = load_manifest(path)
+    manifest = loaded.manifest
+    config = manifest.stage_config(stage)
+    if config is None:
+        raise StageError(f"{path}: stages.{stage} is not configured")
+    check_upstream(loaded, stage)
+    if not force and is_up_to_date(loaded, stage):
+        log(f"{stage}: up to date, skipped")
+        return StageOutcome(stage, "skipped", "up to date")
+
+    inputs = stage_inputs(manifest, stage)
+    assert inputs is not None
+    entry = registry.backend_entry(stage, config.backend)
+    result = StageResult(
+        status="running", fingerprint=fingerprint_of(inputs), inputs=inputs,
+        backend=config.backend, backend_version=registry.backend_version(stage, config.backend),
+        seed=manifest.stage_seed(stage), started=_now(), flow_run_id=flow_run_id,
+    )
+    _mark_running(path, stage, result)
+    running = load_manifest(path)
+    ctx = StageContext(
+        stage=stage, config=config, manifest=running.manifest, manifest_dir=running.manifest_dir,
+        run_dir=running.run_dir, seed=manifest.stage_seed(stage),
+        results={name: r.model_dump(mode="json") for name in STAGE_ORDER
+                 if (r := running.manifest.results.get(name)) is not None},
+        map=map_fn, log=log, workers=workers or manifest.runner.workers,
+    )
+    try:
+        backend = entry.backend_class()(config)
+        output = backend.run(ctx)
+        if not isinstance(output, StageOutput):
+            raise StageError(f"backend {config.backend!r} returned {type(output).__name__}, "
+                             "not a StageOutput")
+        done = result.model_copy(update={
+            "status": "ok", "finished": _now(), "data": output.data, "metrics": output.metrics,
+            "artifacts": output.artifacts,
+        })
+        _record(path, stage, done, force, output.node_updates)
+    except Exception as exc:  # the stage failed: record it, keep the manifest valid
+        message = str(exc) if isinstance(exc, StageError) else f"{type(exc).__name__}: {exc}"
+        message = " ".join(message.split()) or type(exc).__name__
+        log(f"{stage}: failed: {message}")
+        if not isinstance(exc, StageError):
+            log(traceback.format_exc())
+        failed = result.model_copy(update={"status": "failed", "finished": _now(),
+                                           "error": message})
+        _record(path, stage, failed, force)
+        return StageOutcome(stage, "failed", message)
+    log(f"{stage}: ok")
+    return StageOutcome(stage, "ok")
+
+
+def select_stages(loaded: LoadedManifest, requested: Sequence[str] | None) -> list[str]:
+    """The stages a run covers, in pipeline order: the requested ones, else all configured."""
+    if requested:
+        unknown = [s for s in requested if s not in STAGE_ORDER]
+        if unknown:
+            raise StageError(f"unknown stage {unknown[0]!r}; stages: {', '.join(STAGE_ORDER)}")
+        chosen = [s for s in STAGE_ORDER if s in set(requested)]
+        for stage in chosen:
+            if loaded.manifest.stage_config(stage) is None:
+                raise StageError(f"{loaded.path}: stages.{stage} is not configured")
+        # An upstream outside the selection must already have a result.
+        for stage in chosen:
+            for name in UPSTREAM[stage]:
+                if name not in chosen:
+                    check_upstream_one(loaded, stage, name)
+        return chosen
+    return [s for s in STAGE_ORDER if loaded.manifest.stage_config(s) is not None]
+
+
+def check_upstream_one(loaded: LoadedManifest, stage: str, name: str) -> None:
+    result = loaded.manifest.results.get(name)
+    if result is None or result.status != "ok":
+        what = "missing" if result is None else result.status
+        raise StageError(f"stage {stage!r} needs results.{name}, which is {what}: "
+                         f"run `arter run {loaded.path} --stage {name}` first")

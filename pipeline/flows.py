@@ -1,0 +1,138 @@
+"""The Prefect flows: one per stage, and ``pipeline_flow`` running chosen stages in order.
+
+Flow parameters are the manifest path (plus which stages and whether to force): the flows
+read everything else from the file, so a flow run started from the Prefect UI or a
+deployment does exactly what ``arter run`` does. A stage flow wraps
+:func:`pipeline.execute.run_stage`; the backend's ``ctx.map`` becomes a Prefect task mapped
+over the items on the task runner the manifest's ``runner`` names, started on first use.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from prefect import flow, get_run_logger, task, unmapped
+from prefect.cache_policies import NO_CACHE
+from prefect.context import get_run_context
+from prefect.task_runners import TaskRunner
+
+from pipeline.execute import StageOutcome, run_stage, select_stages
+from pipeline.manifest import RunnerConfig
+from pipeline.runners import build_task_runner
+from pipeline.store import load_manifest
+from stages.base import StageError
+
+
+@task(name="stage-item", cache_policy=NO_CACHE, persist_result=False)
+def run_item(fn: Callable[[Any], Any], item: Any) -> Any:
+    """One unit of a stage's per-item work (a demo, a node, an option)."""
+    return fn(item)
+
+
+class RunnerMap:
+    """``ctx.map`` for a stage flow: maps :func:`run_item` over items on the task runner."""
+
+    def __init__(self, runner: RunnerConfig) -> None:
+        self.config = runner
+        self._runner: TaskRunner[Any] | None = None
+
+    def __call__(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        items = list(items)
+        if not items:
+            return []
+        if self._runner is None:
+            self._runner = build_task_runner(self.config)
+            self._runner.__enter__()
+        futures = self._runner.map(run_item, {"fn": unmapped(fn), "item": items})
+        return [future.result() for future in futures]
+
+    def close(self) -> None:
+        if self._runner is not None:
+            runner, self._runner = self._runner, None
+            runner.__exit__(None, None, None)
+
+
+class StageFailed(StageError):
+    """Raised by a stage flow after the failure is recorded, so Prefect marks the run failed."""
+
+
+def _stage_flow_body(stage: str, manifest_path: str, force: bool) -> str:
+    logger = get_run_logger()
+    loaded = load_manifest(manifest_path)
+    mapper = RunnerMap(loaded.manifest.runner)
+    flow_run_id = str(get_run_context().flow_run.id)  # type: ignore[union-attr]
+    try:
+        outcome = run_stage(Path(manifest_path), stage, force=force, map_fn=mapper,
+                            log=logger.info, flow_run_id=flow_run_id)
+    finally:
+        mapper.close()
+    if outcome.status == "failed":
+        raise StageFailed(f"stage {stage!r} failed: {outcome.message}")
+    return outcome.status
+
+
+@flow(name="record", log_prints=True)
+def record_flow(manifest_path: str, force: bool = False) -> str:
+    """Record demonstrations (results.record)."""
+    return _stage_flow_body("record", manifest_path, force)
+
+
+@flow(name="segment", log_prints=True)
+def segment_flow(manifest_path: str, force: bool = False) -> str:
+    """Build segment trees per demonstration (results.segment)."""
+    return _stage_flow_body("segment", manifest_path, force)
+
+
+@flow(name="annotate", log_prints=True)
+def annotate_flow(manifest_path: str, force: bool = False) -> str:
+    """Describe every segment node (node.annotation)."""
+    return _stage_flow_body("annotate", manifest_path, force)
+
+
+@flow(name="reward", log_prints=True)
+def reward_flow(manifest_path: str, force: bool = False) -> str:
+    """Write a reward and termination per leaf node (node.reward)."""
+    return _stage_flow_body("reward", manifest_path, force)
+
+
+@flow(name="train", log_prints=True)
+def train_flow(manifest_path: str, force: bool = False) -> str:
+    """Train options and the high-level policy (node.option, results.train)."""
+    return _stage_flow_body("train", manifest_path, force)
+
+
+STAGE_FLOWS = {
+    "record": record_flow,
+    "segment": segment_flow,
+    "annotate": annotate_flow,
+    "reward": reward_flow,
+    "train": train_flow,
+}
+
+
+@flow(name="pipeline")
+def pipeline_flow(manifest_path: str, stages: list[str] | None = None,
+                  force: bool = False) -> dict[str, str]:
+    """Run the chosen stages (default: all configured) in order, each as a subflow.
+
+    Stops at the first failing stage; the flow run then fails with that stage's error.
+    """
+    chosen = select_stages(load_manifest(manifest_path), stages)
+    outcomes: dict[str, str] = {}
+    for stage in chosen:
+        state = STAGE_FLOWS[stage](manifest_path, force=force, return_state=True)
+        if state.is_failed():
+            error = state.result(raise_on_failure=False)
+            raise StageFailed(str(error)) if not isinstance(error, StageError) else error
+        outcomes[stage] = state.result()
+    return outcomes
+
+
+def outcome_lines(outcomes: dict[str, str]) -> list[str]:
+    return [f"{stage}: {status}" for stage, status in outcomes.items()]
+
+
+__all__ = ["STAGE_FLOWS", "StageOutcome", "pipeline_flow", "run_item"] + [
+    f"{s}_flow" for s in STAGE_FLOWS
+]

@@ -1,0 +1,311 @@
+"""The manifest model: what the user declares (config half) and what stages append (results).
+
+One JSON file per experiment. The config half is ``name``, ``seed``, ``run_dir``, ``env``,
+``runner`` and ``stages.<stage>`` (a discriminated union on ``backend`` built from each
+stage package's ``CONFIGS`` plus registered backends). The results half is
+``results.<stage>`` (one :class:`StageResult` per stage) and ``history`` (append-only).
+
+The model class depends on which backends are installed, so it is built on demand by
+:func:`manifest_model` (cached until :mod:`pipeline.registry` changes). ``schema_version``
+is migrated on the raw dict before validation through :data:`MIGRATIONS`.
+"""
+
+from __future__ import annotations
+
+import posixpath
+from datetime import datetime
+from pathlib import PurePosixPath
+from typing import Annotated, Any, Callable, Literal, Optional, Union
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    create_model,
+    field_validator,
+    model_validator,
+)
+
+from env.config import EnvConfig
+from pipeline import registry
+from stages import STAGE_ORDER
+from stages.types import DemoRecord, SegmentNode
+
+SCHEMA_VERSION = 1
+
+#: Migration hook: ``MIGRATIONS[v]`` turns a raw manifest of schema version ``v`` into one
+#: of version ``v + 1`` (a pure function on the parsed JSON dict). Empty while v1 is current.
+MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {}
+
+#: ``ctx.seed`` of a stage is ``manifest.seed + SEED_OFFSETS[stage]``: distinct streams per
+#: stage, all derived from the one number the user sets.
+SEED_OFFSETS: dict[str, int] = {stage: 1000 * i for i, stage in enumerate(STAGE_ORDER)}
+
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+
+
+class RunnerConfig(BaseModel):
+    """Where per-item work (per demo, per node, per option) runs."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["thread", "process", "dask"] = Field(
+        "thread", description="thread/process: Prefect's task runners; dask: prefect-dask."
+    )
+    workers: int = Field(2, ge=1, le=1024, description="Parallel workers (threads/processes).")
+    address: Optional[str] = Field(
+        None, description="Dask scheduler address (tcp://host:8786); none: a LocalCluster."
+    )
+
+    @model_validator(mode="after")
+    def _address_needs_dask(self) -> "RunnerConfig":
+        if self.address is not None and self.kind != "dask":
+            raise ValueError("address is only used with kind 'dask'")
+        return self
+
+
+class StageResult(BaseModel):
+    """``results.<stage>``: what the last run of a stage produced."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    status: Literal["ok", "failed", "running"]
+    fingerprint: Optional[str] = Field(None, description="sha256 of the stage's inputs.")
+    inputs: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Hashes behind the fingerprint (config, env, seed, backend, upstream), "
+        "so `arter status` can say what changed.",
+    )
+    backend: Optional[str] = None
+    backend_version: Optional[str] = None
+    seed: Optional[int] = None
+    started: Optional[datetime] = None
+    finished: Optional[datetime] = None
+    flow_run_id: Optional[str] = None
+    error: Optional[str] = None
+    data: dict[str, Any] = Field(default_factory=dict)
+    metrics: dict[str, Any] = Field(default_factory=dict)
+    artifacts: dict[str, str] = Field(
+        default_factory=dict, description="name -> path relative to the manifest file."
+    )
+
+
+class HistoryEntry(BaseModel):
+    """One stage run, appended to ``history`` and never rewritten."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    stage: Literal["record", "segment", "annotate", "reward", "train"]
+    status: Literal["ok", "failed"]
+    fingerprint: Optional[str] = None
+    backend: Optional[str] = None
+    backend_version: Optional[str] = None
+    forced: bool = False
+    started: Optional[datetime] = None
+    finished: Optional[datetime] = None
+    flow_run_id: Optional[str] = None
+    error: Optional[str] = None
+
+
+def _check_record_data(data: dict[str, Any]) -> dict[str, Any]:
+    for demo in data.get("demos", []) or []:
+        DemoRecord.model_validate(demo)
+    return data
+
+
+def _check_segment_data(data: dict[str, Any]) -> dict[str, Any]:
+    demos = data.get("demos", {}) or {}
+    if not isinstance(demos, dict):
+        raise ValueError("data.demos must map demo_id to {'tree': ...}")
+    for entry in demos.values():
+        if isinstance(entry, dict) and "tree" in entry:
+            SegmentNode.model_validate(entry["tree"])
+    return data
+
+
+class RecordResult(StageResult):
+    @field_validator("data")
+    @classmethod
+    def _demos(cls, data: dict[str, Any]) -> dict[str, Any]:
+        return _check_record_data(data)
+
+
+class SegmentResult(StageResult):
+    @field_validator("data")
+    @classmethod
+    def _trees(cls, data: dict[str, Any]) -> dict[str, Any]:
+        return _check_segment_data(data)
+
+
+class Results(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    record: Optional[RecordResult] = None
+    segment: Optional[SegmentResult] = None
+    annotate: Optional[StageResult] = None
+    reward: Optional[StageResult] = None
+    train: Optional[StageResult] = None
+
+    def get(self, stage: str) -> StageResult | None:
+        return getattr(self, stage)
+
+
+class ManifestBase(BaseModel):
+    """Fields shared by every build of the manifest model (``stages`` is added per build)."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    schema_: Optional[str] = Field(
+        None, alias="$schema", description="JSON Schema for editors, e.g. \"schema.json\"."
+    )
+    schema_version: int = Field(SCHEMA_VERSION, ge=1, description="Manifest format version.")
+    name: str = Field(pattern=NAME_PATTERN, max_length=100, description="Experiment name.")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="Every stage's seed derives from it.")
+    run_dir: Optional[str] = Field(
+        None,
+        description="Folder for the stages' files, relative to the manifest file "
+        "(default: runs/<name> next to the manifest).",
+    )
+    env: EnvConfig = Field(default_factory=EnvConfig)
+    runner: RunnerConfig = Field(default_factory=RunnerConfig)
+    results: Results = Field(default_factory=Results)
+    history: list[HistoryEntry] = Field(default_factory=list)
+
+    @field_validator("run_dir")
+    @classmethod
+    def _run_dir(cls, value: str | None) -> str | None:
+        if value is not None and not value.strip():
+            raise ValueError("run_dir must not be empty")
+        if value is not None and (PurePosixPath(value).is_absolute() or value[1:2] == ":"):
+            raise ValueError("run_dir must be relative to the manifest file")
+        return value
+
+    @property
+    def run_dir_rel(self) -> str:
+        return self.run_dir if self.run_dir is not None else f"runs/{self.name}"
+
+    def stage_config(self, stage: str) -> Any:
+        return getattr(self.stages, stage)  # type: ignore[attr-defined]
+
+    def stage_seed(self, stage: str) -> int:
+        return self.seed + SEED_OFFSETS[stage]
+
+
+def _no_backends(stage: str) -> Callable[[Any], Any]:
+    def reject(value: Any) -> Any:
+        if value is not None:
+            raise ValueError(f"stage {stage!r} has no backends installed")
+        return value
+
+    return reject
+
+
+def _stage_field_type(stage: str) -> Any:
+    entries = registry.stage_backends(stage)
+    if not entries:
+        return Annotated[Optional[dict[str, Any]], AfterValidator(_no_backends(stage))]
+    classes = tuple(entry.config_cls for entry in entries.values())
+    return Optional[Annotated[Union[classes], Field(discriminator="backend")]]  # type: ignore[valid-type]
+
+
+def _fill_default_backends(values: Any) -> Any:
+    """``"segment": {}`` means the stage's default backend with default settings."""
+    if isinstance(values, dict):
+        for stage, config in values.items():
+            if stage in STAGE_ORDER and isinstance(config, dict) and "backend" not in config:
+                default = registry.default_backend(stage)
+                if default is not None:
+                    values = {**values, stage: {"backend": default, **config}}
+    return values
+
+
+_model_cache: dict[int, type[ManifestBase]] = {}
+
+
+def manifest_model() -> type[ManifestBase]:
+    """The manifest model for the backends installed (and registered) right now."""
+    key = registry.generation()
+    if key not in _model_cache:
+        fields = {stage: (_stage_field_type(stage), None) for stage in STAGE_ORDER}
+        stages_model = create_model(  # type: ignore[call-overload]
+            "Stages",
+            __config__=ConfigDict(extra="forbid"),
+            __validators__={"fill_defaults": model_validator(mode="before")(
+                classmethod(lambda cls, values: _fill_default_backends(values)))},
+            **fields,
+        )
+        stages_model.__doc__ = "One config per stage; a missing stage is not run."
+        _model_cache.clear()
+        _model_cache[key] = create_model(
+            "Manifest",
+            __base__=ManifestBase,
+            stages=(stages_model, Field(default_factory=stages_model)),
+        )
+    return _model_cache[key]
+
+
+#: Type used in annotations elsewhere; instances come from :func:`manifest_model`.
+Manifest = ManifestBase
+
+
+def json_schema() -> dict[str, Any]:
+    schema = manifest_model().model_json_schema(by_alias=True)
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "ARTER pipeline manifest", **schema}
+
+
+def migrate(raw: dict[str, Any]) -> dict[str, Any]:
+    """Bring a raw manifest to :data:`SCHEMA_VERSION`; ValueError when that is impossible."""
+    version = raw.get("schema_version", SCHEMA_VERSION)
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        return raw  # validation reports the bad value with its path
+    if version > SCHEMA_VERSION:
+        raise ValueError(f"schema_version {version} is newer than this arter supports "
+                         f"({SCHEMA_VERSION}); upgrade the package")
+    while version < SCHEMA_VERSION:
+        if version not in MIGRATIONS:
+            raise ValueError(f"no migration from schema_version {version}")
+        raw = MIGRATIONS[version](dict(raw))
+        version += 1
+        raw["schema_version"] = version
+    return raw
+
+
+def _artifact_problem(rel: str, run_dir_rel: str) -> str | None:
+    """Why an artifact path is unacceptable, or None. Paths are POSIX, manifest-relative."""
+    if not rel:
+        return "empty path"
+    if rel.startswith(("/", "\\")) or PurePosixPath(rel).is_absolute() or (
+        len(rel) > 1 and rel[1] == ":"
+    ):
+        return f"absolute path {rel!r} not allowed; store it relative to the manifest file"
+    path = posixpath.normpath(rel.replace("\\", "/"))
+    root = posixpath.normpath(run_dir_rel.replace("\\", "/"))
+    if root == ".":
+        inside = not (path == ".." or path.startswith("../"))
+    else:
+        inside = path == root or path.startswith(root + "/")
+    return None if inside else f"path {rel!r} escapes the run folder {run_dir_rel!r}"
+
+
+def path_problems(manifest: ManifestBase) -> list[tuple[str, str]]:
+    """Artifact paths in results that are absolute or lead out of the run folder."""
+    problems: list[tuple[str, str]] = []
+    run_dir = manifest.run_dir_rel
+    for stage in STAGE_ORDER:
+        result = manifest.results.get(stage)
+        if result is None:
+            continue
+        for key, rel in result.artifacts.items():
+            why = _artifact_problem(rel, run_dir)
+            if why:
+                problems.append((f"results.{stage}.artifacts.{key}", why))
+        if stage == "record":
+            for i, demo in enumerate(result.data.get("demos", []) or []):
+                for key in ("csv", "npz", "video", "sheet"):
+                    rel = demo.get(key)
+                    why = _artifact_problem(rel, run_dir) if rel is not None else None
+                    if why:
+                        problems.append((f"results.record.data.demos[{i}].{key}", why))
+    return problems

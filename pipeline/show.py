@@ -1,0 +1,93 @@
+"""``arter show``: the manifest as a rich tree (config summary, stages, segment trees)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rich.markup import escape
+from rich.tree import Tree
+
+from pipeline.fingerprint import stage_states
+from pipeline.store import LoadedManifest
+from stages.types import SegmentNode
+
+TEXT_LIMIT = 90
+
+
+def _clip(text: Any, limit: int = TEXT_LIMIT) -> str:
+    value = " ".join(str(text).split())
+    return escape(value if len(value) <= limit else value[: limit - 1] + "…")
+
+
+def _annotation_text(annotation: dict[str, Any]) -> str:
+    for key in ("text", "description", "summary"):
+        if annotation.get(key):
+            return str(annotation[key])
+    return ", ".join(f"{k}={v}" for k, v in annotation.items() if isinstance(v, (str, int, float)))
+
+
+def _reward_text(reward: dict[str, Any]) -> str:
+    for key in ("expression", "reward", "expr"):
+        if reward.get(key):
+            termination = reward.get("termination")
+            return str(reward[key]) + (f"  | done: {termination}" if termination else "")
+    return ", ".join(f"{k}={v}" for k, v in reward.items() if isinstance(v, (str, int, float)))
+
+
+def _option_text(option: dict[str, Any]) -> str:
+    for key in ("success_rate", "success"):
+        if key in option:
+            return f"{key} {option[key]}"
+    return ", ".join(f"{k}={v}" for k, v in option.items() if isinstance(v, (int, float, bool)))
+
+
+def node_tree(node: SegmentNode, branch: Tree) -> None:
+    label = f"[bold]{node.id}[/bold] [{node.t_start:.1f}-{node.t_end:.1f} s, " \
+            f"steps {node.start}-{node.end}]"
+    if node.label:
+        label += f" {_clip(node.label, 40)}"
+    child = branch.add(label)
+    if node.annotation:
+        child.add(f"[cyan]annotation[/cyan] {_clip(_annotation_text(node.annotation))}")
+    if node.reward:
+        child.add(f"[yellow]reward[/yellow] {_clip(_reward_text(node.reward))}")
+    if node.option:
+        child.add(f"[green]option[/green] {_clip(_option_text(node.option))}")
+    for sub in node.children:
+        node_tree(sub, child)
+
+
+def manifest_tree(loaded: LoadedManifest) -> Tree:
+    manifest = loaded.manifest
+    root = Tree(f"[bold]{escape(manifest.name)}[/bold]  ({escape(str(loaded.path))})")
+    config = root.add("config")
+    env = manifest.env
+    config.add(f"seed {manifest.seed}, run_dir {escape(manifest.run_dir_rel)}")
+    config.add(f"runner {manifest.runner.kind} x{manifest.runner.workers}"
+               + (f" at {escape(manifest.runner.address)}" if manifest.runner.address else ""))
+    config.add(f"env: obstacle {env.obstacle.height} m at x={env.obstacle.x}, goal x={env.goal_x},"
+               f" control_dt {env.control_dt} s, {len(env.controlled_joints)} joints controlled")
+    stages = root.add("stages")
+    for state in stage_states(manifest):
+        text = f"{state.stage}: [bold]{state.state}[/bold]"
+        if state.backend:
+            text += f" ({escape(state.backend)})"
+        if state.reasons:
+            text += f" - {_clip('; '.join(state.reasons))}"
+        branch = stages.add(text)
+        result = manifest.results.get(state.stage)
+        if result is not None and result.metrics:
+            shown = ", ".join(f"{k}={v}" for k, v in list(result.metrics.items())[:6]
+                              if isinstance(v, (int, float, str, bool)))
+            if shown:
+                branch.add(f"metrics: {_clip(shown)}")
+    segment = manifest.results.get("segment")
+    demos = (segment.data.get("demos") or {}) if segment is not None else {}
+    if demos:
+        trees = root.add("segment trees")
+        for demo_id, entry in demos.items():
+            if isinstance(entry, dict) and "tree" in entry:
+                node_tree(SegmentNode.model_validate(entry["tree"]),
+                          trees.add(f"[bold]{escape(demo_id)}[/bold]"))
+    root.add(f"history: {len(manifest.history)} stage runs")
+    return root
