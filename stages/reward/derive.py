@@ -1,0 +1,166 @@
+"""Demonstration-grounded rewards: what changed in a segment, turned into expressions.
+
+For one segment ``[start, end)`` of a demo's feature log this picks the configuration
+features that changed most (relative to their range over the whole demo, so metres and
+radians compare), and writes three things in the safe expression language:
+
+- reward: per-step progress toward the segment's end values,
+  ``sum_i w_i * (|prev_f_i - T_i| - |f_i - T_i|)`` with ``w_i = scale / (n |dF_i|)`` so
+  the demonstrated segment earns about ``scale``, minus a small penalty on tilt *rates*
+  (``base_wx``, ``base_wy``: shaking, not a tilt the segment may need);
+- termination: every chosen feature within tolerance of its end value;
+- step limit: ``factor x length + slack``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from stages.reward.config import DemoRewardConfig
+
+#: Smallest change (m or rad) that is motion rather than sensor/physics noise.
+NOISE_FLOOR = 2e-3
+STABILITY_FEATURES = ("base_wx", "base_wy")
+#: Least ratio of net change to path length within the segment: a feature that wanders
+#: (noise, shaking) rather than heads somewhere is no progress target.
+MIN_DIRECTEDNESS = 0.5
+#: Smallest mean tilt rate (rad/s) used to size the stability weight, so a segment that barely
+#: shakes does not get a huge weight.
+MIN_TILT_RATE = 0.02
+
+
+def is_configuration_feature(name: str) -> bool:
+    """Features that describe where the robot is (progress targets), not how fast it moves.
+
+    Velocities are excluded (a target speed is not a goal), so are the quaternion (roll and
+    pitch say the same) and the obstacle/goal distances (linear in base and axle x).
+    """
+    return (
+        name in ("base_x", "base_y", "base_z", "base_roll", "base_pitch", "shovel_dx", "shovel_h")
+        or name.startswith("q_")
+        or name.endswith("_clearance")
+    )
+
+
+@dataclass
+class DerivedReward:
+    """A segment's reward, termination and step limit, with what they were built from."""
+
+    expression: str
+    termination: str
+    step_limit: int
+    features: list[str]
+    targets: dict[str, float] = field(default_factory=dict)
+    tolerances: dict[str, float] = field(default_factory=dict)
+    changes: dict[str, float] = field(default_factory=dict)  # normalized change per feature
+    weak: bool = False  # no feature passed min_change: the strongest one was used anyway
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "expression": self.expression,
+            "termination": self.termination,
+            "step_limit": self.step_limit,
+            "features": self.features,
+            "targets": self.targets,
+            "tolerances": self.tolerances,
+            "changes": self.changes,
+            "weak": self.weak,
+        }
+
+
+def number(value: float) -> str:
+    """A constant as expression text: 6 significant digits, no exponent surprises."""
+    text = f"{value:.6g}"
+    return "0" if text in ("-0", "0") else text
+
+
+def distance_to(feature: str, target: float) -> str:
+    if target < 0:
+        return f"abs({feature} + {number(-target)})"
+    return f"abs({feature} - {number(target)})"
+
+
+def segment_frames(frames: np.ndarray, start: int, end: int) -> np.ndarray:
+    """Rows ``start..end`` inclusive of the state reached after the last step (when logged)."""
+    if not 0 <= start < end <= len(frames):
+        raise ValueError(f"segment [{start}, {end}) outside the log's {len(frames)} rows")
+    return frames[start : min(end + 1, len(frames))]
+
+
+def rank_changes(
+    frames: np.ndarray, names: Sequence[str], start: int, end: int
+) -> list[tuple[str, float, float]]:
+    """(feature, normalized change, signed change) of configuration features, largest first.
+
+    Normalized change: net change over the segment / the feature's range over the whole demo.
+    Features that barely move (``NOISE_FLOOR``) or wander (``MIN_DIRECTEDNESS``) are left out.
+    """
+    seg = segment_frames(frames, start, end)
+    ranges = frames.max(axis=0) - frames.min(axis=0)
+    ranked = []
+    for i, name in enumerate(names):
+        if not is_configuration_feature(name) or ranges[i] < NOISE_FLOOR:
+            continue
+        delta = float(seg[-1, i] - seg[0, i])
+        path = float(np.abs(np.diff(seg[:, i])).sum())
+        if abs(delta) < NOISE_FLOOR or abs(delta) < MIN_DIRECTEDNESS * path:
+            continue
+        ranked.append((name, abs(delta) / float(ranges[i]), delta))
+    ranked.sort(key=lambda item: -item[1])
+    return ranked
+
+
+def derive_reward(
+    frames: np.ndarray, names: Sequence[str], start: int, end: int, config: DemoRewardConfig
+) -> DerivedReward:
+    """The demo backend's reward, termination and step limit for segment ``[start, end)``."""
+    seg = segment_frames(frames, start, end)
+    index = {n: i for i, n in enumerate(names)}
+    ranked = rank_changes(frames, names, start, end)
+    chosen = [r for r in ranked if r[1] >= config.min_change][: config.max_features]
+    weak = not chosen
+    if weak:
+        chosen = ranked[:1]
+    step_limit = int(np.ceil(config.step_limit_factor * (end - start))) + config.step_limit_slack
+    if not chosen:
+        # Nothing moved beyond noise: the segment is a pause; reward keeping still.
+        expression = "-(abs(base_vx) + abs(base_vy) + abs(base_wx) + abs(base_wy))"
+        return DerivedReward(expression, "0", step_limit, [], weak=True)
+
+    terms, conditions = [], []
+    targets, tolerances, changes = {}, {}, {}
+    for name, change, delta in chosen:
+        target = float(seg[-1, index[name]])
+        weight = config.progress_scale / (len(chosen) * abs(delta))
+        terms.append(f"{number(weight)}*({distance_to('prev_' + name, target)} - "
+                     f"{distance_to(name, target)})")
+        tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), NOISE_FLOOR))
+        conditions.append(f"{distance_to(name, target)} < {number(tolerance)}")
+        targets[name], tolerances[name], changes[name] = target, tolerance, round(change, 4)
+
+    stability = _stability_term(seg, index, config)
+    expression = " + ".join(terms) + (f" - {stability}" if stability else "")
+    return DerivedReward(
+        expression=expression,
+        termination=" and ".join(conditions),
+        step_limit=step_limit,
+        features=[c[0] for c in chosen],
+        targets=targets,
+        tolerances=tolerances,
+        changes=changes,
+        weak=weak,
+    )
+
+
+def _stability_term(seg: np.ndarray, index: dict[str, int], config: DemoRewardConfig) -> str:
+    present = [f for f in STABILITY_FEATURES if f in index]
+    if not present or config.stability_weight == 0:
+        return ""
+    steps = max(len(seg) - 1, 1)
+    tilt_rate_sum = float(np.abs(seg[1:, [index[f] for f in present]]).sum())
+    weight = (config.stability_weight * config.progress_scale
+              / max(tilt_rate_sum, MIN_TILT_RATE * steps * len(present)))
+    return f"{number(weight)}*(" + " + ".join(f"abs({f})" for f in present) + ")"

@@ -1,0 +1,111 @@
+"""The demo backend end to end through a StageContext: manifest results in, node rewards out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import stages.reward.leaf_rewards as leaf_rewards
+from env.config import EnvConfig
+from stages.base import StageContext, StageError, load_backend
+from stages.reward import BACKENDS, CONFIGS, DEFAULT_BACKEND
+from stages.reward.config import DemoRewardConfig
+from stages.reward.expression import compile_expression
+from stages.types import DemoRecord, SegmentNode
+
+from .fakes import FakeRollouts, demo_frames, write_log
+
+
+def tree_of(bounds: list[tuple[int, int]], dt: float = 0.2) -> SegmentNode:
+    def node(node_id: str, start: int, end: int, **kw) -> SegmentNode:
+        return SegmentNode(id=node_id, start=start, end=end, t_start=start * dt, t_end=end * dt, **kw)
+
+    leaves = [node(f"1.{i + 1}", s, e, annotation={"text": f"phase {i + 1}"})
+              for i, (s, e) in enumerate(bounds)]
+    first = node("1", bounds[0][0], bounds[-1][1], children=leaves)
+    return node("0", bounds[0][0], bounds[-1][1], children=[first])
+
+
+def make_context(tmp_path: Path, config, n_demos: int = 2) -> StageContext:
+    record_dir = tmp_path / "run" / "record"
+    record_dir.mkdir(parents=True)
+    demos, trees = [], {}
+    for d in range(n_demos):
+        frames, actions, bounds = demo_frames(seed=d)
+        demo_id = f"demo_{d:03d}"
+        write_log(record_dir / f"{demo_id}.csv", frames, actions)
+        np.savez_compressed(record_dir / f"{demo_id}.npz", states=frames)
+        demos.append(DemoRecord(
+            demo_id=demo_id, seed=d, csv=f"run/record/{demo_id}.csv",
+            npz=f"run/record/{demo_id}.npz", steps=len(actions), duration_s=len(actions) * 0.2,
+            control_dt=0.2, obstacle_height=0.8, success=True, reason="goal",
+        ).model_dump())
+        trees[demo_id] = {"tree": tree_of(bounds).model_dump()}
+    return StageContext(
+        stage="reward", config=config, manifest=SimpleNamespace(env=EnvConfig()),
+        manifest_dir=tmp_path, run_dir=tmp_path / "run", seed=0,
+        results={"record": {"status": "ok", "data": {"demos": demos}},
+                 "segment": {"status": "ok", "data": {"demos": trees}}},
+        log=lambda message: None,
+    )
+
+
+@pytest.fixture()
+def fake_env(monkeypatch):
+    def open_fake(env_config, npz_path, settings):
+        if not settings.use_env:
+            return None
+        with np.load(npz_path) as data:
+            return FakeRollouts(data["states"])
+
+    monkeypatch.setattr(leaf_rewards, "open_rollouts", open_fake)
+
+
+def test_registry_declares_both_backends():
+    assert DEFAULT_BACKEND == "demo"
+    assert {c.model_fields["backend"].default for c in CONFIGS} == set(BACKENDS)
+    assert DemoRewardConfig.model_validate({"backend": "demo"}).max_features == 3
+    with pytest.raises(ValueError):
+        DemoRewardConfig.model_validate({"backend": "demo", "bogus": 1})
+
+
+def test_demo_backend_rewards_and_validates_every_leaf(tmp_path, fake_env):
+    config = DemoRewardConfig()
+    backend = load_backend(BACKENDS, "demo")(config)
+    out = backend.run(make_context(tmp_path, config))
+    assert out.metrics["leaves"] == 6 and out.metrics["validated"] == 6
+    assert out.metrics["fallbacks"] == 0 and out.metrics["validated_fraction"] == 1.0
+    assert set(out.node_updates) == {"demo_000", "demo_001"}
+    updates = out.node_updates["demo_000"]
+    assert set(updates) == {"1.1", "1.2", "1.3"}
+    reward = updates["1.2"]["reward"]
+    assert reward["features"][0] == "q_boom"
+    assert reward["source"] == {"backend": "demo", "model": None, "prompt_hash": None}
+    assert reward["fallback"] is False and reward["validation"]["passed"]
+    assert reward["step_limit"] == 2 * 15 + 10
+    compile_expression(reward["expression"])  # stored text re-compiles
+    compile_expression(reward["termination"])
+
+
+def test_without_env_baselines_the_result_says_so(tmp_path, fake_env):
+    config = DemoRewardConfig.model_validate({"validation": {"use_env": False}})
+    out = load_backend(BACKENDS, "demo")(config).run(make_context(tmp_path, config, n_demos=1))
+    assert out.metrics["validated"] == 3
+    validation = out.node_updates["demo_000"]["1.1"]["reward"]["validation"]
+    assert validation["env_baselines"] is False and "beats_hold" not in validation["checks"]
+
+
+def test_missing_upstream_and_bad_logs_are_one_line_errors(tmp_path, fake_env):
+    config = DemoRewardConfig()
+    ctx = make_context(tmp_path, config, n_demos=1)
+    backend = load_backend(BACKENDS, "demo")(config)
+    del ctx.results["segment"]
+    with pytest.raises(StageError, match="needs results.segment"):
+        backend.run(ctx)
+    ctx = make_context(tmp_path / "b", config, n_demos=1)
+    (tmp_path / "b" / "run" / "record" / "demo_000.csv").write_text("step,time,base_x\n0,0,0\n")
+    with pytest.raises(StageError, match="lacks feature columns: base_y"):
+        backend.run(ctx)

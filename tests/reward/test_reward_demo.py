@@ -1,0 +1,115 @@
+"""Demo-derived rewards and their validation, on a fake kinematic env and a synthetic demo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stages.reward.config import DemoRewardConfig, ValidationSettings
+from stages.reward.derive import derive_reward, rank_changes, segment_frames
+from stages.reward.expression import compile_expression
+from stages.reward.validation import Baselines, make_baselines, validate_reward
+from .fakes import NAMES, FakeRollouts, demo_frames
+
+
+@pytest.fixture(scope="module")
+def demo():
+    frames, actions, bounds = demo_frames()
+    return frames, actions, bounds
+
+
+def test_ranking_finds_the_feature_each_phase_moves(demo):
+    frames, _, bounds = demo
+    top = [rank_changes(frames, NAMES, s, e)[0][0] for s, e in bounds]
+    assert top == ["base_x", "q_boom", "front_left_wheel_clearance"]
+
+
+def test_derived_reward_pays_the_demo_about_the_progress_scale(demo):
+    frames, _, bounds = demo
+    config = DemoRewardConfig(stability_weight=0.0)
+    start, end = bounds[1]
+    derived = derive_reward(frames, NAMES, start, end, config)
+    assert derived.features == ["q_boom"]
+    reward = compile_expression(derived.expression)
+    seg = segment_frames(frames, start, end)
+    assert reward(seg[1:], seg[:-1]).sum() == pytest.approx(config.progress_scale, rel=0.02)
+    done = compile_expression(derived.termination)(seg)
+    assert done[0] == 0 and done[-1] == 1
+    # tolerance: 15 % of the change, so the last ~15 % of the motion counts as done
+    assert 0.05 < done.mean() < 0.3
+    assert derived.step_limit == 2 * (end - start) + 10
+
+
+def test_every_phase_validates_against_hold_and_random(demo):
+    frames, _, bounds = demo
+    source = FakeRollouts(frames)
+    config = DemoRewardConfig()
+    for i, (start, end) in enumerate(bounds):
+        derived = derive_reward(frames, NAMES, start, end, config)
+        seg = segment_frames(frames, start, end)
+        baselines = make_baselines(source, start, len(seg) - 1, config.validation, seed=i)
+        result = validate_reward(compile_expression(derived.expression),
+                                 compile_expression(derived.termination), seg, baselines,
+                                 config.validation)
+        assert result["passed"], result
+        assert result["returns"]["demo"] > 8
+        assert abs(result["returns"]["hold"]) < 1e-9
+        assert len(result["returns"]["random"]) == 2
+    assert source.calls == 3 * 3
+
+
+def test_rewards_that_ignore_the_demo_fail_with_the_right_check(demo):
+    frames, _, bounds = demo
+    start, end = bounds[0]
+    seg = segment_frames(frames, start, end)
+    settings = ValidationSettings()
+    baselines = make_baselines(FakeRollouts(frames), start, len(seg) - 1, settings, seed=0)
+    good_term = compile_expression(derive_reward(frames, NAMES, start, end,
+                                                 DemoRewardConfig()).termination)
+
+    def check(reward: str, termination=good_term):
+        return validate_reward(compile_expression(reward), termination, seg, baselines, settings)
+
+    constant = check("1")  # holding still and random actions earn as much as the demo
+    assert not constant["passed"] and constant["failed"] == ["beats_hold", "beats_random"]
+    backwards = check("prev_base_x - base_x")
+    assert not backwards["passed"] and "beats_hold" in backwards["failed"]
+    forward = check("base_x - prev_base_x")
+    assert forward["passed"]
+    infinite = check("log(base_x - 1)")  # base_x starts at 0: log of a negative
+    assert "finite" in infinite["failed"]
+    always_done = check("base_x - prev_base_x", compile_expression("base_z > 0"))
+    assert "termination_false_at_start" in always_done["failed"]
+    assert "hold_does_not_terminate" in always_done["failed"]
+    never_done = check("base_x - prev_base_x", compile_expression("base_z < 0"))
+    assert never_done["failed"] == ["termination_true_at_end"]
+
+
+def test_validation_without_env_checks_only_the_demo(demo):
+    frames, _, bounds = demo
+    start, end = bounds[2]
+    seg = segment_frames(frames, start, end)
+    derived = derive_reward(frames, NAMES, start, end, DemoRewardConfig())
+    result = validate_reward(compile_expression(derived.expression),
+                             compile_expression(derived.termination), seg, Baselines(hold=None),
+                             ValidationSettings(use_env=False))
+    assert result["passed"] and not result["env_baselines"]
+    assert "beats_hold" not in result["checks"]
+
+
+def test_early_ending_rollouts_are_scored_over_what_they_ran(demo):
+    frames, _, bounds = demo
+    start, end = bounds[0]
+    baselines = make_baselines(FakeRollouts(frames, fall_after=3), start, end - start,
+                               ValidationSettings(), seed=1)
+    assert all(len(r) == 4 for r in baselines.random)
+
+
+def test_static_segment_gets_a_keep_still_reward_that_is_reported_weak():
+    frames = np.zeros((30, len(NAMES)))
+    frames[:, 0] = np.linspace(0, 3, 30)  # base_x moves, but not in [10, 20)
+    frames[10:20, 0] = frames[10, 0]
+    frames[20:, 0] = frames[20:, 0] - (frames[20, 0] - frames[10, 0])
+    derived = derive_reward(frames, NAMES, 10, 19, DemoRewardConfig())
+    assert derived.weak and derived.features == []
+    assert compile_expression(derived.termination)(frames[10:20]).max() == 0
