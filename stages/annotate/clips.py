@@ -1,0 +1,117 @@
+"""Cutting a demonstration's MP4 per segment node with moviepy 2.x: clips, keyframes, frames.
+
+A node's time range comes from the segment tree; the recorded video may be a frame or two
+shorter than the log (the last control step is not always rendered), so every range is
+clamped to the video. One :class:`DemoVideo` keeps the file open while all of a demo's
+nodes are cut.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+from PIL import Image
+
+from stages.base import StageError
+
+
+@dataclass(frozen=True)
+class ClipWindow:
+    """The part of the video a node covers, after clamping to the video's duration."""
+
+    t_start: float
+    t_end: float
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+    @property
+    def middle(self) -> float:
+        return 0.5 * (self.t_start + self.t_end)
+
+
+def clamp_window(t_start: float, t_end: float, duration: float, fps: float) -> ClipWindow:
+    """Clamp [t_start, t_end) into [0, duration], keeping at least one frame."""
+    if t_end < t_start:
+        raise StageError(f"segment time range is reversed: {t_start:.3f} > {t_end:.3f} s")
+    frame = 1.0 / fps
+    # The last decodable frame starts one frame before the end of the stream.
+    last = max(duration - frame, 0.0)
+    start = min(max(t_start, 0.0), last)
+    end = min(max(t_end, start + frame), duration)
+    return ClipWindow(start, end)
+
+
+def sample_times(window: ClipWindow, fps: float, max_frames: int) -> list[float]:
+    """Times to sample at ``fps`` inside the window, evenly thinned to ``max_frames``.
+
+    Samples sit in the middle of their 1/fps slot so a short window still gets its middle
+    frame, and the window's end (exclusive) is never asked for.
+    """
+    count = max(1, int(np.floor(window.duration * fps + 1e-9)))
+    times = window.t_start + (np.arange(count) + 0.5) * (window.duration / count)
+    if count > max_frames:
+        keep = np.linspace(0, count - 1, max_frames).round().astype(int)
+        times = times[keep]
+    return [float(t) for t in times]
+
+
+class DemoVideo:
+    """An open demonstration video (``with DemoVideo(path) as video: ...``)."""
+
+    def __init__(self, path: Path) -> None:
+        from moviepy import VideoFileClip  # moviepy imports imageio-ffmpeg: only when used
+
+        if not Path(path).is_file():
+            raise StageError(f"video not found: {path}")
+        try:
+            self._clip = VideoFileClip(str(path), audio=False)
+        except (OSError, KeyError, IOError) as exc:
+            raise StageError(f"cannot read video {path}: {exc}") from None
+        self.path = Path(path)
+        self.duration = float(self._clip.duration)
+        self.fps = float(self._clip.fps)
+        self.size = tuple(self._clip.size)  # (width, height)
+
+    def __enter__(self) -> "DemoVideo":
+        return self
+
+    def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._clip.close()
+
+    def window(self, t_start: float, t_end: float) -> ClipWindow:
+        return clamp_window(t_start, t_end, self.duration, self.fps)
+
+    def frame(self, t: float) -> np.ndarray:
+        """The RGB frame (H, W, 3, uint8) shown at time t."""
+        return np.asarray(self._clip.get_frame(min(max(t, 0.0), self.duration - 1.0 / self.fps)),
+                          dtype=np.uint8)
+
+    def cut(self, window: ClipWindow, mp4_path: Path, png_path: Path,
+            codec: str = "libx264", preset: str = "ultrafast") -> None:
+        """Write the window as an MP4 and its middle frame as a PNG."""
+        mp4_path.parent.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(self.frame(window.middle)).save(png_path)
+        # The subclip shares the file reader with the whole clip: closing it would close both.
+        sub = self._clip.subclipped(window.t_start, window.t_end)
+        sub.write_videofile(str(mp4_path), fps=self.fps, codec=codec, preset=preset,
+                            audio=False, logger=None)
+
+    def sample(self, window: ClipWindow, fps: float, max_frames: int,
+               width: int | None = None) -> list[Image.Image]:
+        """Frames of the window for a model, as PIL images, optionally resized to ``width``."""
+        images = []
+        for t in sample_times(window, fps, max_frames):
+            image = Image.fromarray(self.frame(t))
+            if width is not None and image.width != width:
+                height = max(1, round(image.height * width / image.width))
+                image = image.resize((width, height), Image.Resampling.BILINEAR)
+            images.append(image)
+        return images

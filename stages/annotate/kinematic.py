@@ -1,0 +1,73 @@
+"""The ``kinematic`` annotate backend (default): every node described from the CSV log.
+
+Deterministic and fast (a demo's tree in well under a second without clips): what moved
+and in which direction, base motion, tilt, wheel lift-off and touch-down, position relative
+to the obstacle and shovel contact, as a structured record plus one or two sentences.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import nullcontext
+from typing import Any
+
+from stages.annotate.clips import DemoVideo
+from stages.annotate.config import KinematicAnnotateConfig, Thresholds
+from stages.annotate.inputs import DemoJob, load_log
+from stages.annotate.kinematics import JointLimit, describe_rows, segment_rows
+from stages.annotate.robot_description import read_joint_limits
+from stages.annotate.sentences import describe
+from stages.annotate.stage import DemoAnnotations, node_clip, resolve_resource, run_stage
+from stages.base import StageContext, StageOutput
+from stages.types import SegmentNode
+
+
+def kinematic_annotation(log, node: SegmentNode, limits: dict[str, JointLimit],  # noqa: ANN001
+                         thresholds: Thresholds, obstacle_depth: float) -> dict[str, Any]:
+    """The kinematic annotation of one node of a demo whose log is ``log``."""
+    record = describe_rows(segment_rows(log, node.start, node.end), limits, thresholds,
+                           obstacle_depth)
+    return {
+        "backend": KinematicBackend.name,
+        "version": KinematicBackend.version,
+        "record": record,
+        "parts": [entry["part"] for entry in record["moved_parts"]],
+        "text": describe(record),
+    }
+
+
+def annotate_demo(job: DemoJob) -> DemoAnnotations:
+    """All nodes of one demo (top-level so the task runner can pickle it)."""
+    started = time.perf_counter()
+    config = KinematicAnnotateConfig.model_validate(job.config)
+    log = load_log(job.csv)
+    limits = read_joint_limits(resolve_resource(config.robot_description, job.manifest_dir))
+    tree = SegmentNode.model_validate(job.tree)
+    clips = config.clips.model_dump()
+    want_clips = config.clips.enabled and job.video is not None
+    annotations: dict[str, dict[str, Any]] = {}
+    clip_seconds = 0.0
+    with DemoVideo(job.video) if want_clips else nullcontext() as video:
+        for node in tree.walk():
+            annotation = kinematic_annotation(log, node, limits, config.thresholds,
+                                              job.obstacle_depth)
+            if video is not None:
+                t = time.perf_counter()
+                annotation.update(node_clip(job, video, node, clips))
+                clip_seconds += time.perf_counter() - t
+            annotations[node.id] = annotation
+    return DemoAnnotations(demo_id=job.demo_id, annotations=annotations,
+                           seconds=time.perf_counter() - started, clip_seconds=clip_seconds)
+
+
+class KinematicBackend:
+    """Describe each segment node from the demonstration's log."""
+
+    name = "kinematic"
+    version = "1"
+
+    def __init__(self, config: KinematicAnnotateConfig) -> None:
+        self.config = config
+
+    def run(self, ctx: StageContext) -> StageOutput:
+        return run_stage(ctx, annotate_demo, "annotate/kinematic")

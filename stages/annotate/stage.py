@@ -1,0 +1,95 @@
+"""What both annotate backends share: the per-demo map, clips per node, outputs and metrics.
+
+A backend supplies one top-level ``annotate_demo(job) -> DemoAnnotations`` function (so the
+runner can pickle it); :func:`run_stage` maps it over the demonstrations, turns the results
+into ``node_updates`` for results.segment's trees and scores the leaves' named parts
+against the record stage's ground-truth trees.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, TypedDict
+
+from stages.annotate.clips import DemoVideo
+from stages.annotate.inputs import DemoJob, demo_jobs
+from stages.annotate.metrics import compare_leaves, summarize
+from stages.base import StageContext, StageError, StageOutput
+from stages.types import SegmentNode
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+class DemoAnnotations(TypedDict):
+    demo_id: str
+    annotations: dict[str, dict[str, Any]]  # node id -> annotation
+    seconds: float  # wall time of the whole demo (annotation + clips)
+    clip_seconds: float  # of which cutting clips
+
+
+def resolve_resource(path: str, manifest_dir: str | Path) -> Path:
+    """A config path: absolute as given, else next to the manifest, else in the repository."""
+    candidate = Path(path)
+    if candidate.is_absolute():
+        return candidate
+    beside = Path(manifest_dir) / candidate
+    return beside if beside.exists() else REPO_ROOT / candidate
+
+
+def node_clip(job: DemoJob, video: DemoVideo, node: SegmentNode, clips: dict[str, Any]) -> dict:
+    """Cut a node's clip and keyframe when the config asks; their paths for the annotation."""
+    window = video.window(node.t_start, node.t_end)
+    out = {"clip_window_s": [round(window.t_start, 3), round(window.t_end, 3)]}
+    if not clips["enabled"] or (clips["max_depth"] is not None and node.depth > clips["max_depth"]):
+        return out
+    mp4 = Path(job.out_dir) / f"node_{node.id}.mp4"
+    png = Path(job.out_dir) / f"node_{node.id}.png"
+    video.cut(window, mp4, png, codec=clips["codec"], preset=clips["preset"])
+    out.update(clip=job.rel(mp4), keyframe=job.rel(png))
+    return out
+
+
+def run_stage(ctx: StageContext, annotate_demo: Callable[[DemoJob], DemoAnnotations],
+              log_prefix: str) -> StageOutput:
+    jobs, demos = demo_jobs(ctx)
+    started = time.perf_counter()
+    results = ctx.map(annotate_demo, jobs)
+    wall = time.perf_counter() - started
+
+    node_updates: dict[str, dict[str, dict]] = {}
+    rows: list[dict] = []
+    nodes = 0
+    seconds = clip_seconds = 0.0
+    for job, result in zip(jobs, results):
+        node_updates[job.demo_id] = {nid: {"annotation": a} for nid, a in result["annotations"].items()}
+        nodes += len(result["annotations"])
+        seconds += result["seconds"]
+        clip_seconds += result["clip_seconds"]
+        truth = demos[job.demo_id].ground_truth
+        if truth is not None:
+            tree = SegmentNode.model_validate(job.tree)
+            demo_rows = compare_leaves(tree, truth, result["annotations"],
+                                       ctx.config.match.max_extra_parts)
+            rows.extend({"demo": job.demo_id, **r} for r in demo_rows)
+        ctx.log(f"{log_prefix}: {job.demo_id}: {len(result['annotations'])} nodes "
+                f"in {result['seconds']:.2f} s")
+    if nodes == 0:
+        raise StageError("no segment nodes to annotate")
+    metrics = {
+        **summarize(rows),
+        "nodes": nodes,
+        "demos": len(jobs),
+        "seconds_per_node": round(seconds / nodes, 4),
+        "seconds_per_node_without_clips": round((seconds - clip_seconds) / nodes, 4),
+        "seconds": round(wall, 3),
+    }
+    report = ctx.stage_dir / "parts_match.json"
+    report.write_text(json.dumps(rows, indent=1), encoding="utf-8")
+    return StageOutput(
+        data={"demos": {job.demo_id: {"nodes": len(r["annotations"])} for job, r in zip(jobs, results)}},
+        metrics=metrics,
+        artifacts={"parts_match": ctx.rel(report)},
+        node_updates=node_updates,
+    )
