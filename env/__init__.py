@@ -8,7 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from env._gl import use_headless_gl_by_default
 from env.config import EnvConfig
+
+use_headless_gl_by_default()
 
 __all__ = ["ArterEnv", "EnvConfig"]
 

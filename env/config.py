@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from env.joints import ALL_JOINTS, DEFAULT_FROZEN
+from env.joints import ALL_JOINTS, DEFAULT_FROZEN, PART_NAMES
 
 
 class ObstacleConfig(BaseModel):
@@ -54,10 +54,20 @@ class EnvConfig(BaseModel):
         description="Part groups allowed to touch the obstacle; others end the episode.",
     )
     max_tilt_deg: float = Field(45.0, gt=0, le=180, description="Tipping over beyond this.")
+    goal_max_speed: float | None = Field(
+        0.3, gt=0, description="The goal counts as reached only below this base speed (m/s), "
+        "so that 'stop at the goal' is part of the task; None: any speed."
+    )
+    settle_s: float = Field(
+        1.0, ge=0, description="Physics time run at reset (zero commands) so episodes start at rest."
+    )
     reward: RewardWeights = Field(default_factory=RewardWeights)
 
     @model_validator(mode="after")
-    def _check(self) -> "EnvConfig":
+    def _check(self) -> EnvConfig:
+        for part in self.collision_allowed:
+            if part not in PART_NAMES and part != "chassis":
+                raise ValueError(f"collision_allowed: unknown part {part!r}")
         for field_name in ("frozen_joints", "external_joints"):
             for j in getattr(self, field_name):
                 if j not in ALL_JOINTS:

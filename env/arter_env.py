@@ -1,0 +1,422 @@
+"""ArterEnv: the gymnasium env of ARTER stepping over a box (source report §6.1).
+
+Actions: one value in [-1, 1] per controlled joint (``EnvConfig.controlled_joints``),
+scaled to the joint's velocity limit; arm and leg joints are position servos on the
+integrated command (they hold their pose at 0), wheels are velocity-driven (0 brakes).
+Frozen joints get a zero command, so they hold their initial pose; external joints take
+the command last given to :meth:`ArterEnv.set_external`.
+
+Observations: the named features of :mod:`env.features`, raw values computed from MuJoCo
+(:meth:`raw_features`) then normalized to [-1, 1] by bounds derived from the model and the
+config (values beyond a bound are clipped). ``features`` maps each name to its index.
+
+Episodes end on: leaving the slab ("fell"), tilting beyond ``max_tilt_deg`` ("tipped"),
+a forbidden part touching the obstacle ("collision"), standing at the goal ("goal"), or
+NaN/diverging physics ("diverged", with ``info["diverged"] = True``); they are truncated
+at ``max_steps`` ("time_limit"). Contacts are checked at the end of each control step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from env._gl import use_headless_gl_by_default
+
+use_headless_gl_by_default()
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from env.config import EnvConfig
+from env.features import action_names, feature_names
+from env.joints import ALL_JOINTS, PART_NAMES, WHEEL_JOINTS
+from env.model import FLOOR_DEPTH, scene_xml, slab_x_range
+from env.reward import AdaptiveReward
+from env.robot_spec import JOINT_SPECS, WHEEL_HALF_WIDTH, WHEEL_RADIUS
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+BODY_PARTS: dict[str, str] = {
+    "chassis": "chassis", "cabin": "cabin", "boom": "boom", "dipper": "dipper",
+    "telescope": "telescope", "wrist": "wrist", "tilt_link": "wrist", "shovel": "shovel",
+}
+CONTACT_PARTS: tuple[str, ...] = ("chassis", *PART_NAMES)
+DIVERGED_SPEED = 200.0  # m/s or rad/s: far beyond any actuator limit (wheels 4.45 rad/s)
+
+
+def _body_part(body_name: str) -> str | None:
+    if body_name in BODY_PARTS:
+        return BODY_PARTS[body_name]
+    if body_name.endswith("_wheel"):
+        return "wheels"
+    if body_name.endswith("_knuckle"):
+        return "steering"
+    if body_name.endswith(("_hip", "_leg", "_extension", "_claw")):
+        return "legs"
+    return None
+
+
+class ArterEnv(gym.Env):
+    """ARTER on a narrow slab with a box obstacle and a goal beyond it."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+
+    def __init__(
+        self, config: EnvConfig | dict | None = None, render_mode: str | None = None,
+        render_width: int = 640, render_height: int = 480, camera: str = "track",
+    ) -> None:
+        if isinstance(config, dict):
+            config = EnvConfig.model_validate(config)
+        self.config: EnvConfig = config or EnvConfig()
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.render_width, self.render_height, self.camera = render_width, render_height, camera
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.control_dt)}
+
+        self.model = mujoco.MjModel.from_xml_string(scene_xml(self.config))
+        self.data = mujoco.MjData(self.model)
+        self._renderer: mujoco.Renderer | None = None
+        self._index_model()
+
+        self.feature_names: list[str] = feature_names(self.config)
+        self.features: dict[str, int] = {n: i for i, n in enumerate(self.feature_names)}
+        self.action_names: list[str] = action_names(self.config)
+        self.controlled_joints: list[str] = self.config.controlled_joints
+        self._bounds_lo, self._bounds_hi = self._feature_bounds()
+
+        n_act = len(self.controlled_joints)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(
+            -1.0, 1.0, shape=(len(self.feature_names),), dtype=np.float32
+        )
+        self._act_ids = np.array([self._actuator[j] for j in self.controlled_joints], dtype=int)
+        self._act_scale = np.array([JOINT_SPECS[j].vmax for j in self.controlled_joints])
+        self._act_dofs = np.array([self._dof[j] for j in self.controlled_joints], dtype=int)
+        self._external: dict[str, float] = {j: 0.0 for j in self.config.external_joints}
+        self._reward = AdaptiveReward(self.config.reward)
+        self._steps = 0
+        self._last_obs = np.zeros(len(self.feature_names), dtype=np.float32)
+
+    # ------------------------------------------------------------------ model indexing
+    def _index_model(self) -> None:
+        m = self.model
+        self._qpos = {j: int(m.jnt_qposadr[m.joint(j).id]) for j in ALL_JOINTS}
+        self._dof = {j: int(m.jnt_dofadr[m.joint(j).id]) for j in ALL_JOINTS}
+        self._actuator = {j: int(m.actuator(j).id) for j in ALL_JOINTS}
+        self._servo_joints = [j for j in ALL_JOINTS if j not in WHEEL_JOINTS]
+        self._servo_act_adr = np.array(
+            [m.actuator_actadr[self._actuator[j]] for j in self._servo_joints], dtype=int
+        )
+        self._servo_qpos = np.array([self._qpos[j] for j in self._servo_joints], dtype=int)
+        self.chassis_id = int(m.body("chassis").id)
+        self.shovel_tip_id = int(m.site("shovel_tip").id)
+        self.wheel_body_ids = np.array([m.body(w).id for w in WHEEL_JOINTS], dtype=int)
+        self._front_wheels = self.wheel_body_ids[[WHEEL_JOINTS.index(w) for w in WHEEL_JOINTS
+                                                  if w.startswith("front_")]]
+        self._rear_wheels = self.wheel_body_ids[[WHEEL_JOINTS.index(w) for w in WHEEL_JOINTS
+                                                 if w.startswith("rear_")]]
+        self.obstacle_geom = int(m.geom("obstacle").id)
+        self.slab_geom = int(m.geom("slab").id)
+        self._wheel_geoms = {int(m.geom(w).id): w for w in WHEEL_JOINTS}
+        # geom id -> index into CONTACT_PARTS (-1: world or unknown)
+        self._geom_part = np.full(m.ngeom, -1, dtype=int)
+        for g in range(m.ngeom):
+            part = _body_part(m.body(m.geom_bodyid[g]).name)
+            if part is not None:
+                self._geom_part[g] = CONTACT_PARTS.index(part)
+        allowed = set(self.config.collision_allowed)
+        self._forbidden_part = np.array([p not in allowed for p in CONTACT_PARTS])
+        self._qpos_rest = self.data.qpos.copy()
+        for j in self._servo_joints:
+            self._qpos_rest[self._qpos[j]] = JOINT_SPECS[j].rest
+        x0, x1 = slab_x_range(self.config)
+        self._slab = (x0, x1, self.config.slab_width / 2)
+
+    def joint_qpos(self, joint: str) -> float:
+        return float(self.data.qpos[self._qpos[joint]])
+
+    def joint_qvel(self, joint: str) -> float:
+        return float(self.data.qvel[self._dof[joint]])
+
+    def servo_target(self, joint: str) -> float:
+        """The servo's current target pose (its integrated command), for arm and leg joints."""
+        return float(self.data.act[self.model.actuator_actadr[self._actuator[joint]]])
+
+    # ------------------------------------------------------------------ features
+    def _feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        x0, x1, half_w = self._slab
+        span = cfg.slab_length
+        fixed: dict[str, tuple[float, float]] = {
+            "base_x": (x0, x1), "base_y": (-half_w, half_w), "base_z": (-FLOOR_DEPTH, 5.0),
+            "base_vx": (-3.0, 3.0), "base_vy": (-3.0, 3.0), "base_vz": (-3.0, 3.0),
+            "base_qw": (-1.0, 1.0), "base_qx": (-1.0, 1.0), "base_qy": (-1.0, 1.0),
+            "base_qz": (-1.0, 1.0),
+            "base_wx": (-2.0, 2.0), "base_wy": (-2.0, 2.0), "base_wz": (-2.0, 2.0),
+            "base_roll": (-math.pi, math.pi), "base_pitch": (-math.pi / 2, math.pi / 2),
+            "shovel_dx": (-10.0, 10.0), "shovel_dy": (-10.0, 10.0), "shovel_h": (-1.0, 8.0),
+            "obstacle_dx_front": (-span, span), "obstacle_dx_rear": (-span, span),
+            "obstacle_dx_shovel": (-span, span), "goal_dx": (-span, span),
+        }
+        lo, hi = [], []
+        for name in self.feature_names:
+            if name in fixed:
+                a, b = fixed[name]
+            elif name.endswith("_clearance"):
+                a, b = -0.5, 3.0
+            elif name.startswith("q_"):
+                spec = JOINT_SPECS[name[2:]]
+                a, b = (spec.lo, spec.hi) if spec.lo is not None else (-2 * math.pi, 2 * math.pi)
+            elif name.startswith("dq_"):
+                vmax = JOINT_SPECS[name[3:]].vmax
+                a, b = -1.5 * vmax, 1.5 * vmax
+            else:  # a feature the naming contract added that this env does not know yet
+                raise KeyError(f"no normalization bounds for feature {name!r}")
+            lo.append(a)
+            hi.append(b)
+        return np.array(lo), np.array(hi)
+
+    @property
+    def feature_bounds(self) -> dict[str, tuple[float, float]]:
+        return {n: (float(a), float(b)) for n, a, b in zip(self.feature_names, self._bounds_lo,
+                                                            self._bounds_hi)}
+
+    def surface_height(self, x: float, y: float) -> float:
+        """Height of the support under (x, y): box top, slab top (0) or the floor below."""
+        ob = self.config.obstacle
+        x0, x1, half_w = self._slab
+        if abs(y) > half_w or not x0 <= x <= x1:
+            return -FLOOR_DEPTH
+        if ob.x <= x <= ob.x + ob.depth:
+            return ob.height
+        return 0.0
+
+    def wheel_clearances(self) -> np.ndarray:
+        """Lowest point of each wheel's tyre above the support under its hub (m)."""
+        d = self.data
+        out = np.empty(len(WHEEL_JOINTS))
+        for i, body in enumerate(self.wheel_body_ids):
+            centre = d.xpos[body]
+            axis_z = d.xmat[body][7]  # z component of the wheel's spin axis (body y)
+            lowest = centre[2] - WHEEL_RADIUS * math.sqrt(max(0.0, 1 - axis_z**2)) \
+                - WHEEL_HALF_WIDTH * abs(axis_z)
+            out[i] = lowest - self.surface_height(centre[0], centre[1])
+        return out
+
+    def tilt(self) -> float:
+        """Angle between the chassis z axis and the vertical (rad)."""
+        return math.acos(max(-1.0, min(1.0, float(self.data.xmat[self.chassis_id][8]))))
+
+    def raw_features(self) -> np.ndarray:
+        """The current state as raw named features (float64, SI units), observation order."""
+        d = self.data
+        qpos, qvel = d.qpos, d.qvel
+        w, x, y, z = qpos[3:7]
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = -math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))  # > 0 nose up
+        tip = d.site_xpos[self.shovel_tip_id]
+        base = qpos[:3]
+        ob_x = self.config.obstacle.x
+        values: dict[str, float] = {
+            "base_roll": roll, "base_pitch": pitch,
+            "shovel_dx": tip[0] - base[0], "shovel_dy": tip[1] - base[1],
+            "shovel_h": tip[2] - self.surface_height(tip[0], tip[1]),
+            "obstacle_dx_front": ob_x - float(d.xpos[self._front_wheels, 0].mean()),
+            "obstacle_dx_rear": ob_x - float(d.xpos[self._rear_wheels, 0].mean()),
+            "obstacle_dx_shovel": ob_x - tip[0],
+            "goal_dx": self.config.goal_x - base[0],
+        }
+        out = np.empty(len(self.feature_names))
+        out[:13] = np.concatenate([qpos[:3], qvel[:3], qpos[3:7], qvel[3:6]])
+        clearances = self.wheel_clearances()
+        for i, name in enumerate(self.feature_names[13:], start=13):
+            if name in values:
+                out[i] = values[name]
+            elif name.startswith("q_"):
+                out[i] = qpos[self._qpos[name[2:]]]
+            elif name.startswith("dq_"):
+                out[i] = qvel[self._dof[name[3:]]]
+            else:  # wheel clearances, in WHEEL_JOINTS order
+                out[i] = clearances[WHEEL_JOINTS.index(name[: -len("_clearance")])]
+        return out
+
+    def normalize(self, raw: np.ndarray) -> np.ndarray:
+        """Raw features -> [-1, 1] (clipped), float32; works on (..., n_features) arrays."""
+        scaled = 2.0 * (np.asarray(raw) - self._bounds_lo) / (self._bounds_hi - self._bounds_lo) - 1.0
+        return np.clip(scaled, -1.0, 1.0).astype(np.float32)
+
+    def unnormalize(self, obs: np.ndarray) -> np.ndarray:
+        """[-1, 1] observations -> raw features (float64); exact inside the bounds."""
+        obs = np.asarray(obs, dtype=np.float64)
+        return self._bounds_lo + (obs + 1.0) * 0.5 * (self._bounds_hi - self._bounds_lo)
+
+    # ------------------------------------------------------------------ contacts
+    def contacts(self) -> tuple[dict[str, bool], dict[str, bool], dict[str, bool]]:
+        """Per-wheel ground contact, per-wheel any support contact, per-part obstacle contact."""
+        d = self.data
+        ground = {w: False for w in WHEEL_JOINTS}
+        support = {w: False for w in WHEEL_JOINTS}
+        obstacle = {p: False for p in CONTACT_PARTS}
+        if d.ncon:
+            pairs = d.contact.geom[: d.ncon]
+            for g1, g2 in pairs:
+                for robot, other in ((g1, g2), (g2, g1)):
+                    if other == self.obstacle_geom and self._geom_part[robot] >= 0:
+                        obstacle[CONTACT_PARTS[self._geom_part[robot]]] = True
+                    wheel = self._wheel_geoms.get(int(robot))
+                    if wheel is not None and self._geom_part[other] < 0:
+                        support[wheel] = True
+                        if other == self.slab_geom:
+                            ground[wheel] = True
+        return ground, support, obstacle
+
+    # ------------------------------------------------------------------ gym API
+    def set_external(self, joint: str, command: float) -> None:
+        """Command in [-1, 1] for an externally driven joint, held until changed."""
+        if joint not in self._external:
+            raise KeyError(f"{joint!r} is not an external joint of this env "
+                           f"(external: {sorted(self._external)})")
+        self._external[joint] = float(np.clip(command, -1.0, 1.0))
+
+    def get_state(self) -> np.ndarray:
+        """The full MuJoCo integration state (time, qpos, qvel, act, ctrl, warm start...)."""
+        state = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
+        mujoco.mj_getState(self.model, self.data, state, STATE_SPEC)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        state = np.asarray(state, dtype=np.float64)
+        expected = mujoco.mj_stateSize(self.model, STATE_SPEC)
+        if state.shape != (expected,):
+            raise ValueError(f"state has shape {state.shape}, this model needs ({expected},)")
+        mujoco.mj_setState(self.model, self.data, state, STATE_SPEC)
+        mujoco.mj_forward(self.model, self.data)
+
+    def _initial_pose(self, offset: tuple[float, float, float]) -> None:
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[:] = self._qpos_rest
+        dx, dy, dyaw = offset
+        d.qpos[0] += dx
+        d.qpos[1] += dy
+        d.qpos[3:7] = [math.cos(dyaw / 2), 0.0, 0.0, math.sin(dyaw / 2)]
+        d.act[self._servo_act_adr] = d.qpos[self._servo_qpos]
+        d.ctrl[:] = 0.0
+        mujoco.mj_forward(self.model, d)
+        n_settle = round(self.config.settle_s / self.config.physics_dt)
+        if n_settle:
+            mujoco.mj_step(self.model, d, nstep=n_settle)
+        d.time = 0.0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Options: ``state`` (a saved :meth:`get_state` array) or ``base_offset`` (dx, dy, dyaw)."""
+        super().reset(seed=seed)
+        options = options or {}
+        if options.get("state") is not None:
+            self.set_state(options["state"])
+        else:
+            self._initial_pose(tuple(options.get("base_offset", (0.0, 0.0, 0.0))))
+        for j in self._external:
+            self._external[j] = 0.0
+        self._reward.reset()
+        self._steps = 0
+        self._warnings = self._warning_count()
+        obs = self.normalize(self.raw_features())
+        self._last_obs = obs
+        return obs, {"diverged": False}
+
+    def _warning_count(self) -> int:
+        return int(sum(w.number for w in self.data.warning))
+
+    def _diverged(self) -> bool:
+        d = self.data
+        if self._warning_count() > self._warnings:
+            return True
+        return not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) \
+            or float(np.abs(d.qvel).max()) > DIVERGED_SPEED
+
+    def apply_action(self, action: np.ndarray) -> np.ndarray:
+        """Write one action into ``data.ctrl``; returns the clipped action used."""
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
+        if a.shape != (len(self.controlled_joints),):
+            raise ValueError(f"action has {a.size} values, this env controls "
+                             f"{len(self.controlled_joints)} joints")
+        if not np.isfinite(a).all():
+            a = np.nan_to_num(a, nan=0.0)
+        ctrl = self.data.ctrl
+        ctrl[:] = 0.0
+        ctrl[self._act_ids] = a * self._act_scale
+        for j, command in self._external.items():
+            ctrl[self._actuator[j]] = command * JOINT_SPECS[j].vmax
+        return a
+
+    def step(self, action):
+        a = self.apply_action(action)
+        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+        self._steps += 1
+        info: dict[str, Any] = {"diverged": False, "step": self._steps}
+        truncated = self._steps >= self.config.max_steps
+        if self._diverged():
+            info.update(diverged=True, reason="diverged")
+            return self._last_obs.copy(), 0.0, True, False, info
+
+        raw = self.raw_features()
+        obs = self.normalize(raw)
+        self._last_obs = obs
+        d = self.data
+        com = d.subtree_com[self.chassis_id]
+        goal_distance = math.hypot(com[0] - self.config.goal_x, com[1])
+        tilt = self.tilt()
+        reward, terms, weights = self._reward(
+            goal_distance, tilt, a, d.qvel[self._act_dofs], float(d.subtree_linvel[self.chassis_id][2])
+        )
+        ground, support, obstacle = self.contacts()
+        reason = self._termination(raw, tilt, obstacle)
+        info.update(
+            reward_terms=terms, reward_weights=weights, goal_distance=goal_distance,
+            tilt_deg=math.degrees(tilt), wheel_ground_contact=ground, wheel_contact=support,
+            obstacle_contact=obstacle,
+        )
+        terminated = reason is not None
+        if terminated:
+            info["reason"] = reason
+        elif truncated:
+            info["reason"] = "time_limit"
+        return obs, reward, terminated, truncated, info
+
+    def _termination(self, raw: np.ndarray, tilt: float, obstacle: dict[str, bool]) -> str | None:
+        f = self.features
+        x, y, z = raw[f["base_x"]], raw[f["base_y"]], raw[f["base_z"]]
+        x0, x1, half_w = self._slab
+        if abs(y) > half_w or not x0 <= x <= x1 or z < 0.0:
+            return "fell"
+        if math.degrees(tilt) > self.config.max_tilt_deg:
+            return "tipped"
+        if any(hit and self._forbidden_part[CONTACT_PARTS.index(p)] for p, hit in obstacle.items()):
+            return "collision"
+        dist = math.hypot(x - self.config.goal_x, y)
+        speed = math.hypot(raw[f["base_vx"]], raw[f["base_vy"]])
+        max_speed = self.config.goal_max_speed
+        if dist < self.config.goal_radius and (max_speed is None or speed < max_speed):
+            return "goal"
+        return None
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return self.render_frame()
+
+    def render_frame(self, camera: str | None = None) -> np.ndarray:
+        """An RGB frame (H, W, 3) uint8 from a named camera, whatever the render_mode."""
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
+        self._renderer.update_scene(self.data, camera=camera or self.camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
