@@ -727,9 +727,13 @@ class LogEpisodes(gym.Wrapper):
     """Append one CSV row per finished episode (EpisodeLoggerWrapper).
 
     Columns: ``episode``, ``steps``, ``return``, ``terminated``, ``truncated``, ``reason``
-    (the first true flag among ``reason_keys`` in the final info, else "time_limit" or
-    "running"), then the final raw value of each of ``final_features``. ``episodes`` keeps
-    the rows in memory too.
+    (the env's ``info["reason"]`` — fell, tipped, collision, goal, diverged, time_limit —
+    else the first true flag among ``reason_keys``), then the final raw value of each of
+    ``final_features``. ``episodes`` keeps the rows in memory too.
+
+    Example::
+
+        env = LogEpisodes(ArterEnv(), "runs/episodes.csv")
     """
 
     def __init__(
@@ -750,10 +754,9 @@ class LogEpisodes(gym.Wrapper):
         self.episodes: list[dict[str, Any]] = []
         self._return = 0.0
         self._steps = 0
-        self._running = False
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        self._return, self._steps, self._running = 0.0, 0, True
+        self._return, self._steps = 0.0, 0
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -765,8 +768,8 @@ class LogEpisodes(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
     def _reason(self, terminated: bool, truncated: bool, info: Mapping[str, Any]) -> str:
-        if isinstance(info.get("termination"), str) and info["termination"]:
-            return info["termination"]
+        if isinstance(info.get("reason"), str) and info["reason"]:
+            return info["reason"]
         keys = self.reason_keys if self.reason_keys is not None else [
             k for k, v in info.items() if isinstance(v, (bool, np.bool_))
         ]
@@ -795,7 +798,6 @@ class LogEpisodes(gym.Wrapper):
             if new_file:
                 writer.writeheader()
             writer.writerow(row)
-        self._running = False
 
 
 # --------------------------------------------------------------------------------------
@@ -844,9 +846,11 @@ class KeyboardController(gym.ActionWrapper):
         window_size: tuple[int, int] = (640, 480),
     ):
         super().__init__(env)
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         import pygame
 
         self._pygame = pygame
+        pygame.display.init()  # key names and the event queue need it
         joints = _controlled_joints(env)
         self.keymap: dict[int, tuple[np.ndarray, float]] = {}
         for key_name, (target, direction) in (keymap or DEFAULT_KEYMAP).items():
@@ -859,7 +863,6 @@ class KeyboardController(gym.ActionWrapper):
             except ValueError as exc:
                 raise ValueError(f"KeyboardController: unknown key {key_name!r}") from exc
             self.keymap[code] = (idx, float(np.sign(direction)) * speed)
-        pygame.display.init()
         self.show = show and env.render_mode == "rgb_array"
         self._screen = pygame.display.set_mode(window_size) if show else None
         self.pressed: set[int] = set()
