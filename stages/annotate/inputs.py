@@ -27,6 +27,7 @@ class DemoJob:
     out_dir: str  # <stage_dir>/<demo_id>: clips and keyframes
     manifest_dir: str  # artifact paths are stored relative to it
     obstacle_depth: float
+    seed: int  # for sampling decoders
     config: dict[str, Any]  # the backend's config, dumped (rebuilt inside the job)
 
     def rel(self, path: Path) -> str:
@@ -60,6 +61,7 @@ def demo_jobs(ctx: StageContext) -> tuple[list[DemoJob], dict[str, DemoRecord]]:
             out_dir=str(ctx.stage_dir / demo_id),
             manifest_dir=str(ctx.manifest_dir),
             obstacle_depth=float(ctx.env_config.obstacle.depth),
+            seed=ctx.seed,
             config=ctx.config.model_dump(),
         ))
     return jobs, demos

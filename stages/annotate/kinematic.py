@@ -43,6 +43,7 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
     log = load_log(job.csv)
     limits = read_joint_limits(resolve_resource(config.robot_description, job.manifest_dir))
     tree = SegmentNode.model_validate(job.tree)
+    setup_seconds = time.perf_counter() - started
     clips = config.clips.model_dump()
     want_clips = config.clips.enabled and job.video is not None
     annotations: dict[str, dict[str, Any]] = {}
@@ -57,7 +58,8 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
                 clip_seconds += time.perf_counter() - t
             annotations[node.id] = annotation
     return DemoAnnotations(demo_id=job.demo_id, annotations=annotations,
-                           seconds=time.perf_counter() - started, clip_seconds=clip_seconds)
+                           seconds=time.perf_counter() - started, setup_seconds=setup_seconds,
+                           clip_seconds=clip_seconds)
 
 
 class KinematicBackend:

@@ -25,7 +25,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 class DemoAnnotations(TypedDict):
     demo_id: str
     annotations: dict[str, dict[str, Any]]  # node id -> annotation
-    seconds: float  # wall time of the whole demo (annotation + clips)
+    seconds: float  # wall time of the whole demo (setup + annotation + clips)
+    setup_seconds: float  # of which reading inputs and loading models
     clip_seconds: float  # of which cutting clips
 
 
@@ -61,12 +62,13 @@ def run_stage(ctx: StageContext, annotate_demo: Callable[[DemoJob], DemoAnnotati
     node_updates: dict[str, dict[str, dict]] = {}
     rows: list[dict] = []
     nodes = 0
-    seconds = clip_seconds = 0.0
+    seconds = clip_seconds = setup_seconds = 0.0
     for job, result in zip(jobs, results):
         node_updates[job.demo_id] = {nid: {"annotation": a} for nid, a in result["annotations"].items()}
         nodes += len(result["annotations"])
         seconds += result["seconds"]
         clip_seconds += result["clip_seconds"]
+        setup_seconds += result["setup_seconds"]
         truth = demos[job.demo_id].ground_truth
         if truth is not None:
             tree = SegmentNode.model_validate(job.tree)
@@ -81,8 +83,10 @@ def run_stage(ctx: StageContext, annotate_demo: Callable[[DemoJob], DemoAnnotati
         **summarize(rows),
         "nodes": nodes,
         "demos": len(jobs),
-        "seconds_per_node": round(seconds / nodes, 4),
-        "seconds_per_node_without_clips": round((seconds - clip_seconds) / nodes, 4),
+        # Per node: annotation and clip; setup (reading the log, loading a model) apart.
+        "seconds_per_node": round((seconds - setup_seconds) / nodes, 4),
+        "seconds_per_node_without_clips": round((seconds - setup_seconds - clip_seconds) / nodes, 4),
+        "setup_seconds": round(setup_seconds, 3),
         "seconds": round(wall, 3),
     }
     report = ctx.stage_dir / "parts_match.json"
