@@ -1,0 +1,190 @@
+"""Configs of the train stage's own backends: ``ppo`` (the flat baseline) and ``options``.
+
+Pydantic only (no SB3, torch or mujoco import) so that reading a manifest stays instant.
+Budgets are counted in control steps of the env ("env steps"); the defaults are the small
+ones that fit the default manifest on a 2-core laptop, ``stepping-full.json`` raises them.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class PpoHyperparams(BaseModel):
+    """The SB3 PPO arguments a manifest may set (names as in ``stable_baselines3.PPO``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    learning_rate: float = Field(3e-4, gt=0)
+    n_steps: int = Field(256, ge=8, description="Rollout length per env before each update.")
+    batch_size: int = Field(64, ge=2)
+    n_epochs: int = Field(10, ge=1)
+    gamma: float = Field(0.99, gt=0, le=1)
+    gae_lambda: float = Field(0.95, gt=0, le=1)
+    clip_range: float = Field(0.2, gt=0)
+    ent_coef: float = Field(0.0, ge=0)
+    vf_coef: float = Field(0.5, ge=0)
+    max_grad_norm: float = Field(0.5, gt=0)
+    target_kl: float | None = Field(None, gt=0)
+    net_arch: list[int] = Field(default_factory=lambda: [64, 64], min_length=1)
+    log_std_init: float = Field(0.0, description="Initial log std of the Gaussian actor.")
+
+    def sb3_kwargs(self) -> dict:
+        """Keyword arguments for ``PPO(...)`` (policy_kwargs included)."""
+        kwargs = self.model_dump(exclude={"net_arch", "log_std_init"})
+        kwargs["policy_kwargs"] = {
+            "net_arch": {"pi": list(self.net_arch), "vf": list(self.net_arch)},
+            "log_std_init": self.log_std_init,
+        }
+        return kwargs
+
+
+class EvaluationConfig(BaseModel):
+    """Full-task evaluation: seeded episodes from the task start state."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    episodes: int = Field(10, ge=1)
+    start_noise: float = Field(
+        0.01, ge=0, description="Std of the noise on joint positions (rad or m) at the start."
+    )
+    max_steps: int | None = Field(
+        None, ge=1, description="Episode step cap; default env.max_steps."
+    )
+    video: bool = Field(True, description="Write an MP4 of the best episode.")
+    video_width: int = Field(320, ge=16)
+    video_height: int = Field(240, ge=16)
+
+
+class PpoTrainConfig(BaseModel):
+    """The flat baseline: SB3 PPO on the env's task reward (source report §6.1.3)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    backend: Literal["ppo"] = "ppo"
+    total_timesteps: int = Field(20_000, ge=1, description="Env steps (all envs together).")
+    n_envs: int = Field(2, ge=1)
+    vec_env: Literal["dummy", "subproc"] = Field(
+        "dummy", description="subproc steps the envs in worker processes."
+    )
+    hyperparams: PpoHyperparams = Field(default_factory=PpoHyperparams)
+    start: Literal["demo", "env"] = Field(
+        "demo",
+        description="Episodes start at the reference demo's first state (with noise), like "
+        "the options' full-task evaluation, or at the env's own reset state.",
+    )
+    demo_id: str | None = Field(None, description="Reference demo; default the first success.")
+    checkpoint_every: int = Field(5_000, ge=1, description="Env steps between checkpoints.")
+    resume: bool = Field(True, description="Continue from the last checkpoint if one exists.")
+    progress_bar: bool = True
+    tensorboard: bool = True
+    evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
+
+
+class BehaviourCloningConfig(BaseModel):
+    """Warm start of each option's actor on the demonstration's (observation, action) pairs."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = True
+    epochs: int = Field(400, ge=1)
+    batch_size: int = Field(64, ge=1)
+    learning_rate: float = Field(1e-3, gt=0)
+    log_std: float = Field(
+        -2.0, description="Actor log std after cloning: small, so PPO explores near the demo."
+    )
+    context_steps: int = Field(
+        3, ge=0, description="Demo steps either side of the segment added to its data."
+    )
+    value_warmup_episodes: int = Field(
+        4, ge=0, description="Rollouts of the cloned actor used to fit the critic before PPO."
+    )
+
+
+class ChainConfig(BaseModel):
+    """Robustness along the chain: later options also start where earlier ones really end."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rounds: int = Field(
+        1, ge=0, description="Chain passes: roll out the chain, pool the end states, fine-tune."
+    )
+    rollouts: int = Field(6, ge=1, description="Seeded chain rollouts per pass.")
+    ppo_steps: int = Field(512, ge=0, description="PPO fine-tuning steps per option per pass.")
+    pool_demo_fraction: float = Field(
+        0.5, ge=0, le=1, description="Share of resets drawn from the demo start afterwards."
+    )
+
+
+class HighLevelConfig(BaseModel):
+    """The learned high level: (Maskable)PPO over Discrete(n_options), a semi-MDP."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = True
+    decisions: int = Field(256, ge=1, description="High-level decisions to train on.")
+    n_steps: int = Field(64, ge=4)
+    batch_size: int = Field(32, ge=2)
+    n_epochs: int = Field(10, ge=1)
+    learning_rate: float = Field(3e-4, gt=0)
+    gamma: float = Field(0.99, gt=0, le=1)
+    ent_coef: float = Field(0.01, ge=0)
+    masking: bool = Field(True, description="Mask options whose start states are far away.")
+    mask_ratio: float = Field(
+        2.0, ge=1, description="Options within this factor of the nearest start distance may start."
+    )
+    max_decisions: int = Field(
+        0, ge=0, description="Decisions per episode before truncation; 0 = 2 x n_options."
+    )
+
+
+class BaselineConfig(BaseModel):
+    """Flat PPO trained on as many env steps as the options used together."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = True
+    n_envs: int = Field(2, ge=1)
+    hyperparams: PpoHyperparams = Field(default_factory=PpoHyperparams)
+
+
+class OptionsTrainConfig(BaseModel):
+    """One SB3 PPO option per leaf of the reference demo's tree, trained concurrently."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    backend: Literal["options"] = "options"
+    demo_id: str | None = Field(None, description="Reference demo; default the first success.")
+    start_noise: float = Field(
+        0.01, ge=0, description="Std of the noise on joint positions (rad or m) at option starts."
+    )
+    velocity_noise: float = Field(0.01, ge=0, description="Std of the noise on joint velocities.")
+    success_bonus: float = Field(10.0, ge=0, description="Added when the termination holds.")
+    failure_penalty: float = Field(10.0, ge=0, description="Subtracted on fall or collision.")
+    ppo_steps: int = Field(1_024, ge=0, description="PPO env steps per option (first pass).")
+    n_envs: int = Field(1, ge=1, description="Envs per option (options already run in parallel).")
+    hyperparams: PpoHyperparams = Field(
+        default_factory=lambda: PpoHyperparams(
+            learning_rate=1e-4, n_steps=256, batch_size=64, clip_range=0.1, target_kl=0.05,
+            log_std_init=-2.0,
+        )
+    )
+    bc: BehaviourCloningConfig = Field(default_factory=BehaviourCloningConfig)
+    keep_best: bool = Field(
+        True,
+        description="Keep the cloned policy if PPO made it worse on the selection episodes "
+        "(seeded apart from the evaluation episodes).",
+    )
+    eval_episodes: int = Field(10, ge=1, description="Per-option evaluation episodes.")
+    chain: ChainConfig = Field(default_factory=ChainConfig)
+    high_level: HighLevelConfig = Field(default_factory=HighLevelConfig)
+    baseline: BaselineConfig = Field(default_factory=BaselineConfig)
+    evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
+
+    @model_validator(mode="after")
+    def _check(self) -> "OptionsTrainConfig":
+        if not self.bc.enabled and self.ppo_steps == 0:
+            raise ValueError("options: nothing would train (bc.enabled is false and ppo_steps is 0)")
+        return self

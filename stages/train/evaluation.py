@@ -1,0 +1,171 @@
+"""Full-task evaluation shared by every trainer: seeded episodes from the task start state.
+
+Owns: running a controller (anything with ``reset(env)``, ``act(obs, env) -> action or
+None`` and optionally ``links`` and ``end(reason)``) for N seeded episodes of a
+:class:`~stages.train.option_env.StartStateEnv`; per episode the outcome (goal reached,
+termination reason, falls, collisions), the progress toward the goal, whether the robot
+crossed the obstacle, the task return and, for option controllers, the per-link success
+along the chain; the summary over episodes; and an MP4 of the best episode (re-run with
+rendering, which the seeded reset and deterministic policies make identical).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from stages.train.option_env import FAILURE_REASONS, GOAL_REASONS, StartStateEnv, termination_reason
+
+
+class PolicyController:
+    """A flat SB3 policy as a controller (deterministic actions)."""
+
+    name = "ppo"
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.links: list[dict[str, Any]] = []
+
+    def reset(self, env: StartStateEnv) -> None:
+        pass
+
+    def act(self, obs: np.ndarray, env: StartStateEnv) -> np.ndarray:
+        action, _ = self.model.predict(obs, deterministic=True)
+        return action
+
+
+def _raw(env: StartStateEnv, name: str) -> float:
+    return float(env.base.raw_features()[env.base.features[name]])
+
+
+def run_episode(
+    env: StartStateEnv,
+    controller: Any,
+    seed: int,
+    max_steps: int,
+    frames: list[np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """One seeded episode; ``frames`` (a list) collects rendered frames when given."""
+    obs, _ = env.reset(seed=seed)
+    controller.reset(env)
+    config = env.base.config
+    x0 = _raw(env, "base_x")
+    span = max(config.goal_x - x0, 1e-6)
+    far_face = config.obstacle.depth  # obstacle_dx_rear < -depth: rear axle past the box
+    best_x, total, steps, reason, crossed = x0, 0.0, 0, None, False
+    if frames is not None:
+        frames.append(env.render())
+    while steps < max_steps:
+        action = controller.act(obs, env)
+        if action is None:
+            reason = reason or "controller_done"
+            break
+        obs, reward, terminated, truncated, info = env.step(action)
+        steps += 1
+        total += float(reward)
+        best_x = max(best_x, _raw(env, "base_x"))
+        crossed = crossed or _raw(env, "obstacle_dx_rear") < -far_face
+        if frames is not None:
+            frames.append(env.render())
+        if terminated or truncated:
+            reason = termination_reason(info) or ("truncated" if truncated else "terminated")
+            if hasattr(controller, "end"):
+                controller.end(reason)
+            break
+    else:
+        reason = "max_steps"
+    x_end = _raw(env, "base_x")
+    success = reason in GOAL_REASONS
+    return {
+        "seed": seed,
+        "success": bool(success),
+        "reason": reason,
+        "steps": steps,
+        "return": total,
+        "progress": float(np.clip((x_end - x0) / span, 0.0, 1.0)),
+        "max_progress": float(np.clip((best_x - x0) / span, 0.0, 1.0)),
+        "crossed_obstacle": bool(crossed or success),
+        "fell": reason in FAILURE_REASONS and "collision" not in str(reason),
+        "collision": "collision" in str(reason),
+        "links": list(getattr(controller, "links", [])),
+    }
+
+
+def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Rates and means over episodes, and per-link success along the chain if links exist."""
+    n = len(episodes)
+    summary: dict[str, Any] = {
+        "episodes": n,
+        "success_rate": sum(e["success"] for e in episodes) / n,
+        "crossed_rate": sum(e["crossed_obstacle"] for e in episodes) / n,
+        "fall_rate": sum(e["fell"] for e in episodes) / n,
+        "collision_rate": sum(e["collision"] for e in episodes) / n,
+        "progress_mean": float(np.mean([e["progress"] for e in episodes])),
+        "max_progress_mean": float(np.mean([e["max_progress"] for e in episodes])),
+        "return_mean": float(np.mean([e["return"] for e in episodes])),
+        "steps_mean": float(np.mean([e["steps"] for e in episodes])),
+        "reasons": _count([str(e["reason"]) for e in episodes]),
+    }
+    links: dict[str, list[bool]] = {}
+    for e in episodes:
+        for link in e["links"]:
+            links.setdefault(link["option"], []).append(bool(link["reached"]))
+    if links:
+        summary["links"] = {k: {"started": len(v), "reached": float(np.mean(v))} for k, v in links.items()}
+    return summary
+
+
+def _count(values: Sequence[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[v] = out.get(v, 0) + 1
+    return out
+
+
+def best_episode(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Success first, then progress, then return."""
+    return max(episodes, key=lambda e: (e["success"], e["crossed_obstacle"], e["max_progress"], e["return"]))
+
+
+def write_video(frames: Sequence[np.ndarray], path: Path, fps: float) -> Path:
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with imageio.get_writer(str(path), fps=fps, codec="libx264", macro_block_size=1) as writer:
+        for frame in frames:
+            writer.append_data(np.asarray(frame, dtype=np.uint8))
+    return path
+
+
+def evaluate_task(
+    make_env: Callable[[str | None], StartStateEnv],
+    controller: Any,
+    seeds: Sequence[int],
+    max_steps: int,
+    video_path: Path | None = None,
+    video_fps: float = 10.0,
+) -> dict[str, Any]:
+    """Evaluate ``controller`` on seeded episodes; optionally film the best one.
+
+    :param make_env: builds a task env; its argument is the render mode (None or
+        "rgb_array"), so the filmed re-run uses the same start states and seeds.
+    :returns: ``{"summary": ..., "episodes": [...], "video": path or None}``.
+    """
+    env = make_env(None)
+    try:
+        episodes = [run_episode(env, controller, seed, max_steps) for seed in seeds]
+    finally:
+        env.close()
+    video = None
+    if video_path is not None and episodes:
+        best = best_episode(episodes)
+        render_env = make_env("rgb_array")
+        try:
+            frames: list[np.ndarray] = []
+            run_episode(render_env, controller, best["seed"], max_steps, frames)
+            video = write_video(frames, video_path, video_fps)
+        finally:
+            render_env.close()
+    return {"summary": summarize(episodes), "episodes": episodes, "video": None if video is None else str(video)}

@@ -1,0 +1,353 @@
+"""The high level over trained options: the chain, the learned semi-MDP policy, chain pools.
+
+Owns: :class:`OptionLibrary` (trained option policies with their terminations, step limits
+and start observations, which define where an option may start), the two task controllers
+(:class:`ChainController`: the tree's order, each option until its termination or step
+limit; :class:`LearnedController`: a (Maskable)PPO policy picking the next option whenever
+one ends), :class:`SemiMdpEnv` (the env that policy trains in: one step = one whole option,
+reward = the task reward summed over the option's steps), and the chain rollouts that
+collect the states earlier options really end in, for the chain passes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from env.config import EnvConfig
+from env.features import feature_groups
+from stages.train.option_env import GOAL_REASONS, StartStateEnv, termination_reason
+
+
+@dataclass
+class OptionEntry:
+    """A trained option as plain data (picklable for workers)."""
+
+    node_id: str
+    policy_path: str
+    termination: str
+    step_limit: int
+    start_observations: np.ndarray  # normalized observations of its start-state pool
+
+
+class OptionLibrary:
+    """Loaded option policies: actions, terminations and initiation distances."""
+
+    def __init__(self, entries: Sequence[OptionEntry], env_config: dict[str, Any], feature_names: Sequence[str]):
+        from stable_baselines3 import PPO
+
+        from stages.reward.expression import compile_expression
+
+        groups = feature_groups(EnvConfig.model_validate(env_config))
+        self.entries = list(entries)
+        self.policies = [PPO.load(e.policy_path, device="cpu") for e in self.entries]
+        self.terminations = [compile_expression(e.termination, list(feature_names), groups) for e in self.entries]
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def action(self, k: int, obs: np.ndarray) -> np.ndarray:
+        action, _ = self.policies[k].predict(obs, deterministic=True)
+        return action
+
+    def reached(self, k: int, raw: np.ndarray, prev_raw: np.ndarray) -> bool:
+        return bool(self.terminations[k](raw, prev_raw) > 0.5)
+
+    def start_distances(self, obs: np.ndarray) -> np.ndarray:
+        """RMS distance (normalized units) from ``obs`` to each option's nearest start state."""
+        out = np.empty(len(self.entries))
+        for k, entry in enumerate(self.entries):
+            diff = entry.start_observations - obs[None, :]
+            out[k] = float(np.sqrt(np.mean(diff * diff, axis=1)).min())
+        return out
+
+    def mask(self, obs: np.ndarray, ratio: float) -> np.ndarray:
+        """Options that may start here: within ``ratio`` x the nearest option's start distance."""
+        dist = self.start_distances(obs)
+        return dist <= ratio * dist.min() + 1e-9
+
+
+class _OptionRunner:
+    """Shared bookkeeping of "which option runs, since when, did it end" for controllers."""
+
+    def __init__(self, library: OptionLibrary) -> None:
+        self.library = library
+        self.links: list[dict[str, Any]] = []
+        self.current: int | None = None
+        self._steps = 0
+        self._last_raw: np.ndarray | None = None
+        self.total_steps = 0
+
+    def reset(self) -> None:
+        self.links = []
+        self.current = None
+        self._steps = 0
+        self._last_raw = None
+        self.total_steps = 0
+
+    def current_finished(self, raw: np.ndarray) -> bool:
+        """Did the running option reach its termination or its step limit at this state?"""
+        if self.current is None:
+            return True
+        k = self.current
+        if self._steps > 0 and self._last_raw is not None and self.library.reached(k, raw, self._last_raw):
+            self._close(True)
+            return True
+        if self._steps >= self.library.entries[k].step_limit:
+            self._close(False)
+            return True
+        return False
+
+    def _close(self, reached: bool) -> None:
+        self.links.append({"option": self.library.entries[self.current].node_id, "index": self.current,
+                           "reached": reached, "steps": self._steps})
+        self.current = None
+
+    def start(self, k: int) -> None:
+        self.current = k
+        self._steps = 0
+
+    def act(self, obs: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        action = self.library.action(self.current, obs)
+        self._steps += 1
+        self.total_steps += 1
+        self._last_raw = raw
+        return action
+
+    def close_episode(self, env_reason: str | None) -> None:
+        """The env ended the episode while an option ran: the link ends there."""
+        if self.current is not None:
+            self.links.append({"option": self.library.entries[self.current].node_id, "index": self.current,
+                               "reached": env_reason in GOAL_REASONS, "steps": self._steps,
+                               "env_reason": env_reason})
+            self.current = None
+
+
+class ChainController:
+    """Runs the options in the tree's order; each until its termination or step limit."""
+
+    name = "chain"
+
+    def __init__(self, library: OptionLibrary) -> None:
+        self.runner = _OptionRunner(library)
+        self.next_index = 0
+        self.done = False
+
+    @property
+    def links(self) -> list[dict[str, Any]]:
+        return self.runner.links
+
+    def reset(self, env: StartStateEnv) -> None:
+        self.runner.reset()
+        self.next_index = 0
+        self.done = False
+
+    def act(self, obs: np.ndarray, env: StartStateEnv) -> np.ndarray | None:
+        raw = np.asarray(env.base.raw_features(), dtype=np.float64)
+        if self.runner.current_finished(raw):
+            if self.next_index >= len(self.runner.library):
+                self.done = True
+                return None
+            self.runner.start(self.next_index)
+            self.next_index += 1
+        return self.runner.act(obs, raw)
+
+    def end(self, env_reason: str | None) -> None:
+        self.runner.close_episode(env_reason)
+
+
+def high_level_observation(obs: np.ndarray, last_option: int | None, n_options: int) -> np.ndarray:
+    """The high level sees the env observation and which option ran last (one-hot, or none)."""
+    onehot = np.zeros(n_options + 1, dtype=np.float32)
+    onehot[n_options if last_option is None else last_option] = 1.0
+    return np.concatenate([np.asarray(obs, dtype=np.float32), onehot])
+
+
+class LearnedController:
+    """Asks a trained high-level policy for the next option whenever the current one ends."""
+
+    name = "learned"
+
+    def __init__(self, library: OptionLibrary, model: Any, masking: bool, mask_ratio: float, max_decisions: int) -> None:
+        self.runner = _OptionRunner(library)
+        self.model = model
+        self.masking = masking
+        self.mask_ratio = mask_ratio
+        self.max_decisions = max_decisions
+        self.decisions = 0
+        self.last: int | None = None
+        self.done = False
+
+    @property
+    def links(self) -> list[dict[str, Any]]:
+        return self.runner.links
+
+    def reset(self, env: StartStateEnv) -> None:
+        self.runner.reset()
+        self.decisions = 0
+        self.last = None
+        self.done = False
+
+    def choose(self, obs: np.ndarray) -> int:
+        library = self.runner.library
+        hl_obs = high_level_observation(obs, self.last, len(library))
+        if self.masking:
+            mask = library.mask(np.asarray(obs), self.mask_ratio)
+            action, _ = self.model.predict(hl_obs, deterministic=True, action_masks=mask)
+        else:
+            action, _ = self.model.predict(hl_obs, deterministic=True)
+        return int(action)
+
+    def act(self, obs: np.ndarray, env: StartStateEnv) -> np.ndarray | None:
+        raw = np.asarray(env.base.raw_features(), dtype=np.float64)
+        if self.runner.current_finished(raw):
+            if self.decisions >= self.max_decisions:
+                self.done = True
+                return None
+            k = self.choose(obs)
+            self.decisions += 1
+            self.last = k
+            self.runner.start(k)
+        return self.runner.act(obs, raw)
+
+    def end(self, env_reason: str | None) -> None:
+        self.runner.close_episode(env_reason)
+
+
+class SemiMdpEnv(gym.Env):
+    """The high level's env: an action picks an option, which runs until it ends.
+
+    Reward is the base env's task reward (source report §6.1.3) summed over the option's
+    steps; the episode ends when the base env ends (goal, fall, collision) or after
+    ``max_decisions`` options. ``action_masks()`` serves sb3-contrib's MaskablePPO.
+    """
+
+    def __init__(
+        self,
+        task_env: StartStateEnv,
+        library: OptionLibrary,
+        max_decisions: int,
+        masking: bool = True,
+        mask_ratio: float = 2.0,
+        max_steps: int | None = None,
+    ) -> None:
+        self.task_env = task_env
+        self.library = library
+        self.max_decisions = max_decisions
+        self.masking = masking
+        self.mask_ratio = mask_ratio
+        self.max_steps = max_steps
+        n = len(library)
+        low = np.concatenate([task_env.observation_space.low, np.zeros(n + 1)]).astype(np.float32)
+        high = np.concatenate([task_env.observation_space.high, np.ones(n + 1)]).astype(np.float32)
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(n)
+        self.env_steps = 0  # low-level steps over the env's lifetime: the training budget
+        self._obs: np.ndarray | None = None
+        self._last: int | None = None
+        self._decisions = 0
+        self._episode_steps = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._obs, info = self.task_env.reset(seed=seed, options=options)
+        self._last = None
+        self._decisions = 0
+        self._episode_steps = 0
+        return high_level_observation(self._obs, None, len(self.library)), info
+
+    def action_masks(self) -> np.ndarray:
+        if not self.masking:
+            return np.ones(len(self.library), dtype=bool)
+        return self.library.mask(np.asarray(self._obs), self.mask_ratio)
+
+    def step(self, action: int):
+        k = int(action)
+        base = self.task_env.base
+        prev_raw = np.asarray(base.raw_features(), dtype=np.float64)
+        total, terminated, truncated, info, steps = 0.0, False, False, {}, 0
+        obs = self._obs
+        limit = self.library.entries[k].step_limit
+        while steps < limit:
+            obs, reward, terminated, truncated, info = self.task_env.step(self.library.action(k, obs))
+            steps += 1
+            total += float(reward)
+            raw = np.asarray(base.raw_features(), dtype=np.float64)
+            if terminated or truncated or self.library.reached(k, raw, prev_raw):
+                break
+            prev_raw = raw
+        self.env_steps += steps
+        self._episode_steps += steps
+        self._obs, self._last = obs, k
+        self._decisions += 1
+        if self.max_steps is not None and self._episode_steps >= self.max_steps:
+            truncated = True
+        if not terminated and self._decisions >= self.max_decisions:
+            truncated = True
+        info = dict(info)
+        info["is_success"] = termination_reason(info) in GOAL_REASONS
+        info["option_steps"] = steps
+        return high_level_observation(obs, k, len(self.library)), total, bool(terminated), bool(truncated), info
+
+
+def train_high_level(env: SemiMdpEnv, config: Any, seed: int, tensorboard_dir: str | None = None):
+    """MaskablePPO (sb3-contrib) on the semi-MDP; returns (model, curve rows)."""
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3.common.monitor import Monitor
+
+    from stages.train.sb3_utils import CurveRecorder
+
+    monitored = Monitor(env, info_keywords=("is_success",))
+    model = MaskablePPO(
+        "MlpPolicy", monitored, n_steps=config.n_steps, batch_size=config.batch_size,
+        n_epochs=config.n_epochs, learning_rate=config.learning_rate, gamma=config.gamma,
+        ent_coef=config.ent_coef, seed=seed, device="cpu", verbose=0,
+        tensorboard_log=tensorboard_dir,
+    )
+    curve = CurveRecorder()
+    model.learn(total_timesteps=config.decisions, callback=curve, tb_log_name="high_level")
+    return model, curve.rows
+
+
+def collect_chain_states(job: dict[str, Any]) -> dict[str, Any]:
+    """One seeded chain rollout from the task start; the states each option really ended in.
+
+    Returns ``{"seed", "links": [...], "end_states": {option index: state}}`` where an end
+    state is recorded only for links that reached their termination (they are where the
+    next option must be able to start). Top level and plain data: runs in any worker.
+    """
+    from stages.train.sb3_utils import seed_worker
+
+    seed_worker(job["seed"])
+    task_env = StartStateEnv(
+        job["env_config"], job["start_states"], job["position_noise"], job["velocity_noise"],
+        job.get("env_factory"),
+    )
+    library = OptionLibrary(job["entries"], job["env_config"], task_env.base.feature_names)
+    controller = ChainController(library)
+    obs, _ = task_env.reset(seed=job["seed"])
+    controller.reset(task_env)
+    end_states: dict[int, np.ndarray] = {}
+    seen_links = 0
+    steps = 0
+    reason = None
+    while True:
+        action = controller.act(obs, task_env)
+        for link in controller.links[seen_links:]:
+            if link["reached"]:
+                end_states[link["index"]] = np.asarray(task_env.base.get_state(), dtype=np.float64)
+        seen_links = len(controller.links)
+        if action is None:
+            break
+        obs, _, terminated, truncated, info = task_env.step(action)
+        steps += 1
+        if terminated or truncated:
+            reason = termination_reason(info)
+            controller.end(reason)
+            break
+    task_env.close()
+    return {"seed": job["seed"], "links": controller.links, "end_states": end_states,
+            "steps": steps, "reason": reason}
