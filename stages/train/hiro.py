@@ -1,0 +1,382 @@
+"""HIRO (Nachum et al. 2018, "Data-Efficient Hierarchical Reinforcement Learning"), lean torch.
+
+Two TD3 levels. Every ``c`` steps the high level proposes a relative subgoal ``g`` over
+chosen raw features (base position by default): a target change of those features, in
+[-scale, scale]. The low level sees (observation, g / scale), is rewarded with
+``-||s + g - s'||`` over the subgoal features, and the goal moves with the state
+(``g' = s + g - s'``) so it keeps pointing at the same absolute target. The high level is
+rewarded with the scaled sum of the env's rewards over its ``c`` steps; because the low
+level keeps changing, each stored high-level transition is relabelled at training time
+with the candidate goal (the original, ``s_{t+c} - s_t`` and Gaussian samples around it)
+under which the current low-level policy most likely produced the stored actions.
+
+:class:`HiroAgent` takes any gymnasium env with a Box action space that exposes
+``features`` (name -> index) and ``raw_features()`` (unnormalized feature values), as the
+ARTER env does; :class:`HiroBackend` is the train-stage backend that runs it on ARTER.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Callable, ClassVar, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from stages.base import StageContext, StageError, StageOutput
+from stages.train.hrl_common import (
+    Checkpointer, NumpyMLP, ReplayStore, RunLog, TwinQ, adam, check_same_model, configure_torch,
+    env_rng_state, mlp, polyak_update, rng_state, set_env_rng_state, set_rng_state,
+)
+from stages.train.hrl_config import HiroTrainConfig
+
+
+# ---------------------------------------------------------------- TD3, one level
+
+class TD3:
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], lr: float, gamma: float,
+                 tau: float, policy_delay: int, target_noise: float, target_noise_clip: float) -> None:
+        self.act_dim = act_dim
+        self.gamma, self.tau = gamma, tau
+        self.policy_delay = policy_delay
+        self.target_noise, self.target_noise_clip = target_noise, target_noise_clip
+        self.actor = mlp([obs_dim, *hidden, act_dim], nn.Tanh())
+        self.critic = TwinQ(obs_dim + act_dim, hidden)
+        self.actor_target = mlp([obs_dim, *hidden, act_dim], nn.Tanh())
+        self.critic_target = TwinQ(obs_dim + act_dim, hidden)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
+            p.requires_grad_(False)
+        self.actor_opt = adam(self.actor.parameters(), lr)
+        self.critic_opt = adam(self.critic.parameters(), lr)
+        self._actor_params = list(self.actor.parameters())
+        self.act = NumpyMLP(self.actor)  # deterministic action for one observation (or a batch)
+        self.updates = 0
+
+    def update(self, obs: torch.Tensor, act: torch.Tensor, rew: torch.Tensor, obs2: torch.Tensor,
+               done: torch.Tensor) -> dict[str, float]:
+        """One critic step (and every ``policy_delay``-th an actor and target step)."""
+        with torch.no_grad():
+            noise = (torch.randn_like(act) * self.target_noise).clamp_(
+                -self.target_noise_clip, self.target_noise_clip)
+            act2 = (self.actor_target(obs2) + noise).clamp_(-1.0, 1.0)
+            q_next = self.critic_target(torch.cat([obs2, act2], 1)).min(0).values
+            target = rew + self.gamma * (1.0 - done) * q_next
+        q = self.critic(torch.cat([obs, act], 1))
+        critic_loss = (q - target.unsqueeze(0)).pow(2).mean() * 2.0  # sum of both heads' MSE
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        stats = {"critic_loss": critic_loss.item()}
+        if self.updates % self.policy_delay == 0:
+            actor_loss = -self.critic.q1(torch.cat([obs, self.actor(obs)], 1)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            # only the actor's gradients: the critic's would be computed and thrown away
+            actor_loss.backward(inputs=self._actor_params)
+            self.actor_opt.step()
+            polyak_update(self.actor_target, self.actor, self.tau)
+            polyak_update(self.critic_target, self.critic, self.tau)
+            stats["actor_loss"] = actor_loss.item()
+        return stats
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.updates = int(state["updates"])
+
+
+# ---------------------------------------------------------------- the two-level agent
+
+class SubgoalReader:
+    """The subgoal features of an env's current state, in raw (physical) units."""
+
+    def __init__(self, env: Any, names: Sequence[str]) -> None:
+        try:
+            features = env.get_wrapper_attr("features")
+            self._raw = env.get_wrapper_attr("raw_features")
+        except AttributeError:
+            raise ValueError("HIRO needs an env with `features` and `raw_features()`") from None
+        for name in names:
+            if name not in features:
+                raise ValueError(f"subgoal_features: the env has no feature {name!r}")
+        self.index = np.array([features[n] for n in names], dtype=np.int64)
+
+    def __call__(self) -> np.ndarray:
+        return np.asarray(self._raw(), dtype=np.float32)[self.index]
+
+
+class HiroAgent:
+    """HIRO on one gymnasium env: ``learn`` trains (resuming from a checkpoint), ``controller``
+    gives the greedy two-level policy for evaluation.
+
+    :param env: gymnasium env with a Box action space, ``features`` and ``raw_features()``.
+    :param config: the manifest's HIRO settings.
+    :param seed: seeds the networks, the exploration noise and the env's first reset.
+    """
+
+    def __init__(self, env: Any, config: HiroTrainConfig, seed: int) -> None:
+        import gymnasium as gym
+
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise ValueError(f"HIRO needs a Box action space, got {env.action_space}")
+        configure_torch(config.torch_threads)
+        self.env, self.config, self.seed = env, config, seed
+        self.obs_dim = int(np.prod(env.observation_space.shape))
+        self.act_dim = int(np.prod(env.action_space.shape))
+        self.act_low = env.action_space.low.astype(np.float32)
+        self.act_span = (env.action_space.high - env.action_space.low).astype(np.float32)
+        self.subgoal = SubgoalReader(env, config.subgoal_features)
+        self.k = len(config.subgoal_features)
+        self.scale = np.asarray(config.subgoal_scale, dtype=np.float32)
+        self.scale_t = torch.from_numpy(self.scale)
+        self.c = config.c
+        self.high_every = config.high_train_every or config.c
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        td3 = dict(hidden=config.hidden, gamma=config.gamma, tau=config.tau,
+                   policy_delay=config.policy_delay, target_noise=config.target_noise,
+                   target_noise_clip=config.target_noise_clip)
+        self.low = TD3(self.obs_dim + self.k, self.act_dim, lr=config.low_lr, **td3)
+        self.high = TD3(self.obs_dim, self.k, lr=config.high_lr, **td3)
+        x_dim = self.obs_dim + self.k
+        self.low_buffer = ReplayStore(config.buffer_size, {
+            "x": (x_dim,), "a": (self.act_dim,), "r": (1,), "x2": (x_dim,), "d": (1,)})
+        self.high_buffer = ReplayStore(max(1, config.buffer_size // self.c), {
+            "obs": (self.obs_dim,), "goal": (self.k,), "r": (1,), "obs2": (self.obs_dim,),
+            "d": (1,), "seg_obs": (self.c, self.obs_dim), "seg_act": (self.c, self.act_dim),
+            "seg_sg": (self.c + 1, self.k), "seg_mask": (self.c,)})
+        self.step = 0
+        self.episodes = 0
+        self.curve: list[list[float]] = []
+        self.relabel_changed = 0.0
+
+    # -- acting ---------------------------------------------------------------
+
+    def to_env_action(self, action: np.ndarray) -> np.ndarray:
+        return self.act_low + (action + 1.0) * 0.5 * self.act_span
+
+    def _explore_goal(self, obs: np.ndarray) -> np.ndarray:
+        """A normalized subgoal in [-1, 1]^k: uniform during warm-up, then policy + noise."""
+        if self.step < self.config.learning_starts:
+            return self.rng.uniform(-1.0, 1.0, self.k).astype(np.float32)
+        goal = self.high.act(obs) + self.rng.normal(0.0, self.config.high_noise, self.k)
+        return np.clip(goal, -1.0, 1.0).astype(np.float32)
+
+    def _explore_action(self, x: np.ndarray) -> np.ndarray:
+        if self.step < self.config.learning_starts:
+            return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        action = self.low.act(x) + self.rng.normal(0.0, self.config.low_noise, self.act_dim)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    # -- training -------------------------------------------------------------
+
+    def learn(self, total_steps: int, folder: Path | None = None,
+              callback: Callable[[int], None] | None = None) -> "HiroAgent":
+        """Train until ``total_steps`` env steps in all (counting steps of a resumed run).
+
+        :param folder: where checkpoints/ and tensorboard/ go; None keeps nothing on disk.
+        :param callback: called with the step count after every env step (may raise to stop).
+        """
+        cfg = self.config
+        checkpointer = Checkpointer(folder / "checkpoints") if folder is not None else None
+        resumed = False
+        if checkpointer is not None and cfg.resume:
+            state = checkpointer.load()
+            if state is not None:
+                self.load_train_state(state)
+                resumed = True
+        log = RunLog(self.curve, total_steps, self.step,
+                     folder / "tensorboard" if folder is not None else None,
+                     cfg.progress_bar, "hiro")
+        env, c, scale = self.env, self.c, self.scale
+        seg_obs = np.zeros((c, self.obs_dim), np.float32)
+        seg_act = np.zeros((c, self.act_dim), np.float32)
+        seg_sg = np.zeros((c + 1, self.k), np.float32)
+        seg_mask = np.zeros(c, np.float32)
+        next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+        try:
+            while self.step < total_steps:
+                seed = self.seed if (self.step == 0 and not resumed) else None
+                obs, _ = env.reset(seed=seed)
+                obs = np.asarray(obs, np.float32)
+                sg = self.subgoal()
+                episode_return, episode_length, done = 0.0, 0, False
+                while not done and self.step < total_steps:
+                    # a new subgoal period starts here
+                    seg_obs.fill(0.0), seg_act.fill(0.0), seg_sg.fill(0.0), seg_mask.fill(0.0)
+                    start_obs, seg_sg[0] = obs, sg
+                    goal_norm = self._explore_goal(obs)
+                    goal = goal_norm * scale
+                    period_reward, t = 0.0, 0
+                    while t < c and not done and self.step < total_steps:
+                        x = np.concatenate([obs, goal / scale])
+                        action = self._explore_action(x)
+                        obs2, reward, terminated, truncated, _ = env.step(self.to_env_action(action))
+                        obs2 = np.asarray(obs2, np.float32)
+                        sg2 = self.subgoal()
+                        goal2 = sg + goal - sg2
+                        intrinsic = -cfg.intrinsic_scale * float(np.linalg.norm(goal2))
+                        self.low_buffer.add(x=x, a=action, r=intrinsic,
+                                            x2=np.concatenate([obs2, goal2 / scale]),
+                                            d=float(terminated))
+                        seg_obs[t], seg_act[t], seg_sg[t + 1], seg_mask[t] = obs, action, sg2, 1.0
+                        period_reward += float(reward)
+                        episode_return += float(reward)
+                        episode_length += 1
+                        t += 1
+                        self.step += 1
+                        done = bool(terminated or truncated)
+                        obs, sg, goal = obs2, sg2, goal2
+                        self._train(log)
+                        log.step()
+                        if callback is not None:
+                            callback(self.step)
+                    self.high_buffer.add(
+                        obs=start_obs, goal=goal_norm, r=cfg.high_reward_scale * period_reward,
+                        obs2=obs, d=float(done and terminated), seg_obs=seg_obs, seg_act=seg_act,
+                        seg_sg=seg_sg, seg_mask=seg_mask)
+                if not done:
+                    break  # budget spent mid-episode
+                self.episodes += 1
+                log.episode(self.step, episode_return, episode_length)
+                if checkpointer is not None and self.step >= next_checkpoint:
+                    checkpointer.save(self.train_state())
+                    next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+            if checkpointer is not None:
+                checkpointer.save(self.train_state())
+        finally:
+            log.close()
+        return self
+
+    def _train(self, log: RunLog) -> None:
+        cfg = self.config
+        if self.step < cfg.learning_starts or len(self.low_buffer) < cfg.batch_size:
+            return
+        stats: dict[str, float] = {}
+        if self.step % cfg.train_every == 0:
+            for _ in range(cfg.gradient_steps):
+                b = self.low_buffer.sample(self.rng, cfg.batch_size)
+                stats.update({f"low/{k}": v for k, v in
+                              self.low.update(b["x"], b["a"], b["r"], b["x2"], b["d"]).items()})
+        if self.step % self.high_every == 0 and len(self.high_buffer) >= cfg.batch_size:
+            b = self.high_buffer.sample(self.rng, cfg.batch_size)
+            goal = self.relabel(b) if cfg.off_policy_correction else b["goal"]
+            stats.update({f"high/{k}": v for k, v in
+                          self.high.update(b["obs"], goal, b["r"], b["obs2"], b["d"]).items()})
+        if stats and self.step % cfg.log_every == 0:
+            stats["high/relabel_changed"] = self.relabel_changed
+            log.scalars(self.step, stats)
+
+    @torch.no_grad()
+    def relabel(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """HIRO's off-policy correction: per transition, the normalized candidate goal that
+        maximizes the low-level log-likelihood of the stored actions.
+
+        Candidates: the original goal, ``s_{t+c} - s_t`` and ``correction_candidates``
+        Gaussian samples around it, all clipped to the goal range. Under candidate ``g`` the
+        low level pursued ``g_i = s_t + g - s_{t+i}`` at step ``i``; with a Gaussian policy
+        around the deterministic actor the log-likelihood is ``-1/2 sum ||a_i - mu_i||^2``.
+        """
+        cfg, scale = self.config, self.scale_t
+        seg_sg, mask = batch["seg_sg"], batch["seg_mask"]
+        n = seg_sg.shape[0]
+        rows = torch.arange(n)
+        start = seg_sg[:, 0]
+        end = seg_sg[rows, mask.sum(1).long()]
+        achieved = end - start
+        noise = torch.randn(n, cfg.correction_candidates, self.k) * (cfg.correction_sigma * scale)
+        candidates = torch.cat(
+            [batch["goal"].unsqueeze(1) * scale, achieved.unsqueeze(1), achieved.unsqueeze(1) + noise], 1)
+        candidates = torch.maximum(torch.minimum(candidates, scale), -scale)
+        m = candidates.shape[1]
+        goals = start[:, None, None] + candidates[:, :, None] - seg_sg[:, None, :self.c]
+        obs = batch["seg_obs"].unsqueeze(1).expand(n, m, self.c, self.obs_dim)
+        x = torch.cat([obs, goals / scale], -1).reshape(n * m * self.c, -1)  # 2-D matmul is ~4x faster
+        mu = self.low.actor(x).reshape(n, m, self.c, self.act_dim)
+        sq_error = (batch["seg_act"].unsqueeze(1) - mu).pow(2).sum(-1)
+        log_likelihood = -0.5 * (sq_error * mask.unsqueeze(1)).sum(-1)
+        best = log_likelihood.argmax(1)
+        self.relabel_changed = float((best != 0).float().mean())
+        return candidates[rows, best] / scale
+
+    # -- state ----------------------------------------------------------------
+
+    def train_state(self) -> dict[str, Any]:
+        return {
+            "algorithm": "hiro", "config": self.config.model_dump(), "step": self.step,
+            "episodes": self.episodes, "curve": [list(p) for p in self.curve],
+            "low": self.low.state_dict(), "high": self.high.state_dict(),
+            "low_buffer": self.low_buffer.state_dict(), "high_buffer": self.high_buffer.state_dict(),
+            "rng": rng_state(self.rng), "torch_rng": torch.get_rng_state(),
+            "env_rng": env_rng_state(self.env),
+        }
+
+    def load_train_state(self, state: dict[str, Any]) -> None:
+        if state.get("algorithm") != "hiro":
+            raise ValueError("checkpoint is not a HIRO checkpoint")
+        check_same_model(state["config"], self.config.model_dump())
+        self.step, self.episodes = int(state["step"]), int(state["episodes"])
+        self.curve[:] = [list(p) for p in state["curve"]]
+        self.low.load_state_dict(state["low"])
+        self.high.load_state_dict(state["high"])
+        self.low_buffer.load_state_dict(state["low_buffer"])
+        self.high_buffer.load_state_dict(state["high_buffer"])
+        set_rng_state(self.rng, state["rng"])
+        torch.set_rng_state(state["torch_rng"])
+        set_env_rng_state(self.env, state["env_rng"])
+
+    def save(self, path: Path) -> None:
+        """The trained policies (both actors) and what is needed to run them."""
+        torch.save({"algorithm": "hiro", "config": self.config.model_dump(),
+                    "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                    "low_actor": self.low.actor.state_dict(),
+                    "high_actor": self.high.actor.state_dict()}, path)
+
+    def controller(self, env: Any | None = None) -> "HiroController":
+        return HiroController(self, env if env is not None else self.env)
+
+
+class HiroController:
+    """The greedy two-level policy: a subgoal every ``c`` steps, goal transition in between."""
+
+    def __init__(self, agent: HiroAgent, env: Any) -> None:
+        self.agent = agent
+        self.subgoal = SubgoalReader(env, agent.config.subgoal_features)
+        self.subgoals: list[np.ndarray] = []  # absolute targets, for inspection
+
+    def reset(self, obs: np.ndarray) -> None:
+        self.t = 0
+        self.goal = np.zeros(self.agent.k, np.float32)
+        self.sg = self.subgoal()
+        self.subgoals = []
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        agent = self.agent
+        sg = self.subgoal()
+        obs = np.asarray(obs, np.float32)
+        if self.t % agent.c == 0:
+            self.goal = agent.high.act(obs) * agent.scale
+            self.subgoals.append(sg + self.goal)
+        else:
+            self.goal = self.sg + self.goal - sg
+        self.sg = sg
+        self.t += 1
+        action = agent.low.act(np.concatenate([obs, self.goal / agent.scale]))
+        return agent.to_env_action(action)
