@@ -1,0 +1,104 @@
+"""Benchmark: segmenting one 600-step x 64-feature demonstration into a 3-layer tree.
+
+Target (issue #5): at most 1 s on one core for the default configuration. Prints each
+configuration's best-of-N time and its ratio to a one-shot ruptures PELT (l2, jump 1) over
+the same 64 columns, measured in the same run; ``--json`` prints one JSON object instead.
+
+    .venv/bin/python benchmarks/segment_speed.py [--repeats 5] [--json]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core, as the target says
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+
+import pandas as pd
+
+from env.features import feature_names
+from stages.segment.backends import baseline_tree, segment_log
+from stages.segment.config import BaselineConfig, BocpdSegmentConfig, RupturesSegmentConfig
+from stages.segment.evaluation import tree_depth
+from stages.segment.synthetic import synthetic_demo
+
+STEPS, FEATURES, DT = 600, 64, 0.2
+
+
+def benchmark_log() -> pd.DataFrame:
+    frame, _ = synthetic_demo(seed=0, duration_range=(24, 36))
+    if len(frame) < STEPS:
+        raise RuntimeError(f"synthetic demo has {len(frame)} steps, need {STEPS}")
+    columns = feature_names()[:FEATURES]
+    return frame.iloc[:STEPS][["step", "time", *columns]].reset_index(drop=True)
+
+
+def best_time(fn: Callable[[], object], repeats: int) -> float:
+    fn()  # warm-up: imports, caches
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+
+    frame = benchmark_log()
+    every_column = [
+        {"features": ["*"], "n_bkps": 2},
+        {"features": ["*"], "n_bkps": 2},
+        {"features": ["*"], "penalty": 100.0},
+    ]
+    configs = {
+        "ruptures_default": RupturesSegmentConfig(plot=False),
+        "ruptures_all_64_columns": RupturesSegmentConfig(plot=False, levels=every_column),
+        "bocpd_default": BocpdSegmentConfig(plot=False),
+    }
+    baseline = BaselineConfig(features=["*"], cost="l2", penalty=100.0, jump=1)
+    base_s = best_time(lambda: baseline_tree(frame, baseline, 3, DT), args.repeats)
+    rows = []
+    for name, config in configs.items():
+        seconds = best_time(lambda config=config: segment_log(frame, config, DT), args.repeats)
+        tree = segment_log(frame, config, DT)
+        rows.append(
+            {
+                "name": name,
+                "seconds": seconds,
+                "ratio_to_baseline": seconds / base_s,
+                "depth": tree_depth(tree),
+                "leaves": len(tree.leaves()),
+                "meets_1s_target": seconds <= 1.0,
+            }
+        )
+    result = {
+        "steps": STEPS,
+        "features": FEATURES,
+        "repeats": args.repeats,
+        "baseline": {"name": "pelt_one_shot_l2_jump1", "seconds": base_s},
+        "configs": rows,
+    }
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f"{STEPS} steps x {FEATURES} features, best of {args.repeats}, one core")
+    print(f"{'baseline pelt one-shot (l2, jump 1)':40s} {base_s * 1000:8.1f} ms   1.00x")
+    for row in rows:
+        print(
+            f"{row['name']:40s} {row['seconds'] * 1000:8.1f} ms {row['ratio_to_baseline']:6.2f}x  "
+            f"depth {row['depth']}, {row['leaves']} leaves, <=1 s: {row['meets_1s_target']}"
+        )
+
+
+if __name__ == "__main__":
+    main()

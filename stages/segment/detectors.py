@@ -1,0 +1,163 @@
+"""Change-point detectors behind one signature: ``detector(signal, min_size) -> [steps]``.
+
+A detector gets one parent segment's scaled signal (steps x columns) and returns the inner
+change points (0 < b < n, sorted, every resulting segment at least ``min_size`` long).
+Owns the translation of the manifest's per-level settings into ruptures calls and into
+the BOCPD filter, and the guards every detector shares (too short, no columns, asking for
+more change points than fit).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import ruptures as rpt
+from ruptures.exceptions import BadSegmentationParameters
+
+from stages.segment import bocpd
+from stages.segment.config import (
+    BocpdLevel,
+    BocpdSegmentConfig,
+    RupturesLevel,
+    RupturesSegmentConfig,
+)
+
+Detector = Callable[[np.ndarray, int], list[int]]
+
+KERNEL_OF_COST = {"l2": "linear", "linear": "linear", "rbf": "rbf", "cosine": "cosine"}
+
+
+def max_feasible_bkps(n: int, min_size: int) -> int:
+    return max(n // min_size - 1, 0)
+
+
+def clean_breakpoints(bkps: list[int], n: int, min_size: int) -> list[int]:
+    """Inner, sorted, unique, and no segment shorter than min_size (drop offenders)."""
+    inner = sorted({int(b) for b in bkps if 0 < b < n})
+    kept: list[int] = []
+    for b in inner:
+        if b - (kept[-1] if kept else 0) >= min_size and n - b >= min_size:
+            kept.append(b)
+    return kept
+
+
+def best_subset(signal: np.ndarray, candidates: list[int], k: int) -> list[int]:
+    """The ``k`` candidates whose segmentation has the least squared error (exact DP).
+
+    Squared error of a segment from cumulative sums, O(1) each; O(k m^2) for m candidates.
+    """
+    candidates = sorted(candidates)
+    if k >= len(candidates):
+        return candidates
+    if k <= 0:
+        return []
+    n = len(signal)
+    csum = np.vstack([np.zeros(signal.shape[1]), np.cumsum(signal, axis=0)])
+    csq = np.concatenate([[0.0], np.cumsum((signal**2).sum(axis=1))])
+
+    def sse(a: int, b: int) -> float:
+        total = csum[b] - csum[a]
+        return float(csq[b] - csq[a] - total @ total / (b - a))
+
+    points = [0, *candidates, n]
+    m = len(points)
+    inf = float("inf")
+    # cost[j][i]: best error of [0, points[i]) cut at j chosen candidates, the last at points[i].
+    cost = np.full((k + 1, m), inf)
+    back = np.zeros((k + 1, m), dtype=int)
+    cost[0, 0] = 0.0
+    for j in range(1, k + 1):
+        for i in range(1, m - 1):
+            options = [cost[j - 1, h] + sse(points[h], points[i]) for h in range(i)]
+            h = int(np.argmin(options))
+            cost[j, i], back[j, i] = options[h], h
+    finals = [cost[k, i] + sse(points[i], n) for i in range(m - 1)]
+    i = int(np.argmin(finals))
+    chosen = []
+    for j in range(k, 0, -1):
+        chosen.append(points[i])
+        i = back[j, i]
+    return sorted(chosen)
+
+
+def ruptures_breakpoints(
+    signal: np.ndarray,
+    *,
+    algorithm: str,
+    cost: str,
+    jump: int,
+    min_size: int,
+    penalty: float | None,
+    n_bkps: int | None,
+    window_width: int = 20,
+) -> list[int]:
+    """Inner change points from one ruptures algorithm; [] when nothing can be split."""
+    n = len(signal)
+    if n < 2 * min_size or signal.shape[1] == 0 or n_bkps == 0:
+        return []
+    if n_bkps is not None:
+        n_bkps = min(n_bkps, max_feasible_bkps(n, min_size))
+    if algorithm == "kernelcpd":
+        model = rpt.KernelCPD(kernel=KERNEL_OF_COST[cost], min_size=min_size, jump=jump)
+    elif algorithm == "window":
+        width = min(window_width, n - (n % 2))  # ruptures needs width < n and even halves
+        if width < 2 * min_size:
+            return []
+        model = rpt.Window(width=width, model=cost, min_size=min_size, jump=jump)
+    else:
+        cls = {"pelt": rpt.Pelt, "binseg": rpt.Binseg, "bottomup": rpt.BottomUp, "dynp": rpt.Dynp}[
+            algorithm
+        ]
+        model = cls(model=cost, min_size=min_size, jump=jump)
+    model.fit(signal)
+    try:
+        if n_bkps is not None:
+            bkps = model.predict(n_bkps=n_bkps)
+        else:
+            bkps = model.predict(pen=penalty)
+    except BadSegmentationParameters:
+        return []
+    return clean_breakpoints(bkps, n, min_size)
+
+
+def ruptures_detector(config: RupturesSegmentConfig, level: RupturesLevel) -> Detector:
+    def detect(signal: np.ndarray, min_size: int) -> list[int]:
+        return ruptures_breakpoints(
+            signal,
+            algorithm=level.algorithm or config.algorithm,
+            cost=level.cost or config.cost,
+            jump=config.jump,
+            min_size=min_size,
+            penalty=level.penalty,
+            n_bkps=level.n_bkps,
+            window_width=config.window_width,
+        )
+
+    return detect
+
+
+def bocpd_detector(config: BocpdSegmentConfig, level: BocpdLevel) -> Detector:
+    """BOCPD peaks above the threshold; with n_bkps, the best n_bkps of the peaks above
+    ``config.candidate_threshold`` by squared error (change probabilities saturate at 1 on
+    clean signals, so ranking by probability alone cannot tell strong changes apart)."""
+
+    def detect(signal: np.ndarray, min_size: int) -> list[int]:
+        threshold = level.threshold if level.n_bkps is None else config.candidate_threshold
+        bkps = bocpd.detect(
+            signal,
+            hazard_lambda=level.hazard_lambda,
+            kappa=config.prior_kappa,
+            alpha=config.prior_alpha,
+            variance_scale=config.prior_variance_scale,
+            min_size=min_size,
+            max_lag=config.max_lag,
+            threshold=threshold,
+            n_bkps=None,
+        )
+        bkps = clean_breakpoints(bkps, len(signal), min_size)
+        if level.n_bkps is not None:
+            bkps = best_subset(signal, bkps, level.n_bkps)
+        return bkps
+
+    return detect

@@ -1,0 +1,74 @@
+"""Top-down construction of a segment tree from per-level signals and detectors.
+
+Level 1 splits the whole demonstration, level ``l`` splits each segment of level ``l - 1``
+with its own columns, scaling and stopping rule (coarse-to-fine). A segment the level does
+not split stays a leaf, which the evaluation carries down to deeper layers. Children
+partition their parent exactly by construction: their bounds are the parent's bounds plus
+the detector's inner change points, each at least ``min_size`` apart.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from stages.segment.detectors import Detector
+from stages.types import SegmentNode
+
+
+@dataclass(frozen=True)
+class LevelPlan:
+    """One level: its signal over the whole demonstration, detector and shortest segment."""
+
+    signal: np.ndarray
+    detector: Detector
+    min_size: int
+
+
+def child_id(parent_id: str, index: int) -> str:
+    return str(index) if parent_id == "0" else f"{parent_id}.{index}"
+
+
+def make_node(node_id: str, start: int, end: int, dt: float) -> SegmentNode:
+    return SegmentNode(
+        id=node_id, start=start, end=end, t_start=round(start * dt, 6), t_end=round(end * dt, 6)
+    )
+
+
+def build_tree(n_steps: int, dt: float, plans: list[LevelPlan]) -> SegmentNode:
+    """The segment tree of one demonstration: root "0" over [0, n_steps), len(plans) levels deep."""
+    root = make_node("0", 0, n_steps, dt)
+    _split(root, plans, depth=1, dt=dt)
+    return root
+
+
+def _split(node: SegmentNode, plans: list[LevelPlan], depth: int, dt: float) -> None:
+    if depth > len(plans):
+        return
+    plan = plans[depth - 1]
+    breakpoints = plan.detector(plan.signal[node.start : node.end], plan.min_size)
+    if not breakpoints:
+        return
+    bounds = [node.start, *(node.start + b for b in breakpoints), node.end]
+    for index, (start, end) in enumerate(itertools.pairwise(bounds), start=1):
+        child = make_node(child_id(node.id, index), start, end, dt)
+        _split(child, plans, depth + 1, dt)
+        node.children.append(child)
+
+
+def check_partition(node: SegmentNode, min_size: int = 1) -> None:
+    """Raise ValueError if any node's children do not partition it into long enough parts."""
+    for parent in node.walk():
+        if not parent.children:
+            continue
+        kids = parent.children
+        if kids[0].start != parent.start or kids[-1].end != parent.end:
+            raise ValueError(f"children of node {parent.id} do not span it")
+        for a, b in itertools.pairwise(kids):
+            if a.end != b.start:
+                raise ValueError(f"nodes {a.id} and {b.id} are not contiguous")
+        for kid in kids:
+            if kid.end - kid.start < min_size:
+                raise ValueError(f"node {kid.id} is shorter than {min_size} steps")

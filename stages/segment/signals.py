@@ -1,0 +1,163 @@
+"""From a demonstration log to the signal one segmentation level looks at.
+
+Owns: reading and checking a CSV log (finite numbers, enough rows), resolving a level's
+feature selectors to columns, and the per-column transform, smoothing and scaling. Scales
+are computed over the whole demonstration, so a level's penalty means the same thing in
+every parent segment it splits.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from env.features import feature_groups
+from env.joints import PART_GROUPS
+from stages.base import StageError
+from stages.segment.config import LevelFeatures
+
+NON_SIGNAL_COLUMNS = ("step", "time")
+CONSTANT_EPS = 1e-9
+"""A column whose spread is below this (in its own units) carries no change and is dropped."""
+
+
+def load_log(path: Path, demo_id: str) -> pd.DataFrame:
+    """Read a demonstration CSV; StageError naming the demo, column and row of a bad value."""
+    if not path.is_file():
+        raise StageError(f"{demo_id}: log {path} does not exist")
+    try:
+        frame = pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise StageError(
+            f"{demo_id}: cannot read log {path.name}: {str(exc).splitlines()[0]}"
+        ) from None
+    check_log(frame, demo_id)
+    return frame
+
+
+def check_log(frame: pd.DataFrame, demo_id: str) -> None:
+    """Every signal column numeric and finite, at least one row."""
+    if len(frame) == 0:
+        raise StageError(f"{demo_id}: the log has no rows")
+    signal = [c for c in frame.columns if c not in NON_SIGNAL_COLUMNS]
+    if not signal:
+        raise StageError(f"{demo_id}: the log has no signal columns")
+    non_numeric = [c for c in signal if not pd.api.types.is_numeric_dtype(frame[c])]
+    if non_numeric:
+        raise StageError(
+            f"{demo_id}: non-numeric column(s) in the log: {', '.join(non_numeric[:5])}"
+        )
+    values = frame[signal].to_numpy(dtype=float)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        kind = "NaN" if np.isnan(values[row, col]) else "inf"
+        raise StageError(
+            f"{demo_id}: {kind} in column {signal[col]!r} at row {row} "
+            f"({int(bad.sum())} non-finite value(s) in the log)"
+        )
+
+
+def resolve_columns(selectors: list[str], columns: list[str]) -> list[str]:
+    """Column names a level's selectors pick, in log order, each once.
+
+    A selector that matches nothing is an error (a typo would otherwise silently change
+    what a level looks at).
+    """
+    available = [c for c in columns if c not in NON_SIGNAL_COLUMNS]
+    present = set(available)
+    groups = feature_groups()
+    picked: set[str] = set()
+    for selector in selectors:
+        kind, sep, name = selector.partition(":")
+        if not sep:
+            matches = [c for c in available if fnmatch.fnmatchcase(c, selector)]
+        elif kind == "group":
+            matches = [c for c in groups[name] if c in present]
+        else:
+            prefix = {"part": "dq_", "part_q": "q_", "part_a": "a_"}[kind]
+            matches = [f"{prefix}{j}" for j in PART_GROUPS[name] if f"{prefix}{j}" in present]
+        if not matches:
+            raise StageError(f"feature selector {selector!r} matches no column of the log")
+        picked.update(matches)
+    return [c for c in available if c in picked]
+
+
+def centred_moving_average(values: np.ndarray, window: int) -> np.ndarray:
+    """Moving average over ``window`` steps centred on each step (edges use what exists).
+
+    Centred so smoothing does not shift change points in time.
+    """
+    if window <= 1:
+        return values
+    half = window // 2
+    padded = np.concatenate([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
+    n = len(values)
+    lo = np.clip(np.arange(n) - half, 0, n)
+    hi = np.clip(np.arange(n) + half + 1, 0, n)
+    return (padded[hi] - padded[lo]) / (hi - lo)[:, None]
+
+
+def transform_columns(values: np.ndarray, transform: str, dt: float) -> np.ndarray:
+    if transform == "raw":
+        return values
+    if transform == "abs":
+        return np.abs(values)
+    # A centred difference keeps a velocity step at the step instead of half a sample late.
+    derivative = np.gradient(values, dt, axis=0) if len(values) > 1 else np.zeros_like(values)
+    return np.abs(derivative) if transform == "abs_diff" else derivative
+
+
+def column_scales(values: np.ndarray, scaling: str) -> np.ndarray:
+    """One divisor per column; 0 marks a column with no spread (dropped by the caller)."""
+    if scaling == "none":
+        spread = np.ptp(values, axis=0) if len(values) else np.zeros(values.shape[1])
+        return np.where(spread > CONSTANT_EPS, 1.0, 0.0)
+    if scaling == "std":
+        scale = values.std(axis=0)
+    elif scaling == "range":
+        scale = np.ptp(values, axis=0)
+    else:
+        # noise: the median absolute first difference, robust to the few level shifts
+        # (for Gaussian noise sigma = median |diff| x 1.4826 / sqrt 2)
+        diffs = (
+            np.abs(np.diff(values, axis=0)) if len(values) > 1 else np.zeros((1, values.shape[1]))
+        )
+        scale = np.median(diffs, axis=0) * 1.4826 / np.sqrt(2.0)
+        # A noiseless piecewise signal has a zero median difference: fall back to its spread.
+        scale = np.where(scale > CONSTANT_EPS, scale, values.std(axis=0) * 1e-2)
+    return np.where(scale > CONSTANT_EPS, scale, 0.0)
+
+
+def combine_columns(values: np.ndarray, combine: str) -> np.ndarray:
+    if combine == "none" or values.shape[1] == 0:
+        return values
+    if combine == "norm":
+        return np.linalg.norm(values, axis=1, keepdims=True)
+    return values.max(axis=1, keepdims=True)
+
+
+def level_signal(
+    frame: pd.DataFrame, level: LevelFeatures, dt: float
+) -> tuple[np.ndarray, list[str]]:
+    """The scaled (steps x channels) signal a level segments and the log columns it used.
+
+    Order: select, transform, scale per column (constant columns dropped), threshold into
+    activity, combine, smooth,
+    centre. The result may have zero channels, in which case the level finds no change.
+    """
+    columns = resolve_columns(level.features, list(frame.columns))
+    values = transform_columns(frame[columns].to_numpy(dtype=float), level.transform, dt)
+    scales = column_scales(values, level.scale)
+    keep = scales > 0
+    signal = values[:, keep] / scales[keep]
+    if level.active_above is not None:
+        signal = (signal > level.active_above).astype(float)
+    signal = combine_columns(signal, level.combine)
+    signal = centred_moving_average(signal, level.smooth)
+    if level.scale != "none" and len(signal):
+        signal = signal - signal.mean(axis=0)
+    return np.ascontiguousarray(signal), [c for c, k in zip(columns, keep) if k]
