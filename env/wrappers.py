@@ -226,7 +226,9 @@ class AddDistanceObservation(gym.ObservationWrapper):
     """Append distances between named entities to the observation (report's AddDistanceWrapper).
 
     Each ``DistanceSpec`` measures ``pos(b) - pos(a)`` along one world axis or as a norm,
-    then appends ``(value - offset) / scale``. Entities are MuJoCo sites, bodies or geoms,
+    then appends ``(value - offset) / scale`` clipped to [-1, 1] like the env's own
+    features (choose offset and scale so the range of interest maps into it). Entities are
+    MuJoCo sites, bodies or geoms,
     looked up by name in that order. ``feature_names`` and ``features`` of the wrapper list
     the base features followed by the new ones.
 
@@ -251,15 +253,15 @@ class AddDistanceObservation(gym.ObservationWrapper):
         space = env.observation_space
         extra = len(distances)
         self.observation_space = gym.spaces.Box(
-            np.concatenate([space.low, np.full(extra, -np.inf, dtype=np.float32)]),
-            np.concatenate([space.high, np.full(extra, np.inf, dtype=np.float32)]),
+            np.concatenate([space.low, np.full(extra, -1.0, dtype=np.float32)]),
+            np.concatenate([space.high, np.full(extra, 1.0, dtype=np.float32)]),
             dtype=np.float32,
         )
         self.feature_names = [*base.feature_names, *names]
         self.features = {n: i for i, n in enumerate(self.feature_names)}
 
     def measure(self) -> np.ndarray:
-        """Current scaled distances, in spec order."""
+        """Current scaled distances in spec order (before clipping)."""
         data = self.env.unwrapped.data
         out = np.empty(len(self.distances), dtype=np.float64)
         for i, (spec, (a, b)) in enumerate(zip(self.distances, self._entities)):
@@ -269,12 +271,12 @@ class AddDistanceObservation(gym.ObservationWrapper):
         return out
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        return np.concatenate([observation, self.measure()]).astype(np.float32)
+        return np.concatenate([observation, np.clip(self.measure(), -1.0, 1.0)]).astype(np.float32)
 
 
 @dataclass(frozen=True)
 class DistanceSpec:
-    """One appended distance: ``(metric(pos(b) - pos(a)) - offset) / scale``."""
+    """One appended distance: ``(metric(pos(b) - pos(a)) - offset) / scale``, clipped to [-1, 1]."""
 
     name: str
     a: str
