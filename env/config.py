@@ -55,7 +55,7 @@ class EnvConfig(BaseModel):
     )
     max_tilt_deg: float = Field(45.0, gt=0, le=180, description="Tipping over beyond this.")
     goal_max_speed: float | None = Field(
-        0.3, gt=0, description="The goal counts as reached only below this base speed (m/s), "
+        0.1, gt=0, description="The goal counts as reached only below this base speed (m/s), "
         "so that 'stop at the goal' is part of the task; None: any speed."
     )
     settle_s: float = Field(
