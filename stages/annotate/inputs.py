@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+from pydantic import BaseModel
 
 from stages.base import StageContext, StageError
 from stages.types import DemoRecord, SegmentNode
@@ -34,8 +35,8 @@ class DemoJob:
         return Path(os.path.relpath(path.resolve(), Path(self.manifest_dir).resolve())).as_posix()
 
 
-def demo_jobs(ctx: StageContext) -> tuple[list[DemoJob], dict[str, DemoRecord]]:
-    """One job per segmented demonstration, and the record stage's demos by id."""
+def demo_jobs(ctx: StageContext, config: BaseModel) -> tuple[list[DemoJob], dict[str, DemoRecord]]:
+    """One job per segmented demonstration (with the backend's config), and the demos by id."""
     record = ctx.upstream("record")
     segment = ctx.upstream("segment")
     demos = {}
@@ -62,7 +63,7 @@ def demo_jobs(ctx: StageContext) -> tuple[list[DemoJob], dict[str, DemoRecord]]:
             manifest_dir=str(ctx.manifest_dir),
             obstacle_depth=float(ctx.env_config.obstacle.depth),
             seed=ctx.seed,
-            config=ctx.config.model_dump(),
+            config=config.model_dump(),
         ))
     return jobs, demos
 

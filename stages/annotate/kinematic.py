@@ -72,4 +72,4 @@ class KinematicBackend:
         self.config = config
 
     def run(self, ctx: StageContext) -> StageOutput:
-        return run_stage(ctx, annotate_demo, "annotate/kinematic")
+        return run_stage(ctx, self.config, annotate_demo, "annotate/kinematic")

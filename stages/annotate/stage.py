@@ -52,9 +52,9 @@ def node_clip(job: DemoJob, video: DemoVideo, node: SegmentNode, clips: dict[str
     return out
 
 
-def run_stage(ctx: StageContext, annotate_demo: Callable[[DemoJob], DemoAnnotations],
+def run_stage(ctx: StageContext, config: Any, annotate_demo: Callable[[DemoJob], DemoAnnotations],
               log_prefix: str) -> StageOutput:
-    jobs, demos = demo_jobs(ctx)
+    jobs, demos = demo_jobs(ctx, config)
     started = time.perf_counter()
     results = ctx.map(annotate_demo, jobs)
     wall = time.perf_counter() - started
@@ -73,7 +73,7 @@ def run_stage(ctx: StageContext, annotate_demo: Callable[[DemoJob], DemoAnnotati
         if truth is not None:
             tree = SegmentNode.model_validate(job.tree)
             demo_rows = compare_leaves(tree, truth, result["annotations"],
-                                       ctx.config.match.max_extra_parts)
+                                       config.match.max_extra_parts)
             rows.extend({"demo": job.demo_id, **r} for r in demo_rows)
         ctx.log(f"{log_prefix}: {job.demo_id}: {len(result['annotations'])} nodes "
                 f"in {result['seconds']:.2f} s")

@@ -143,4 +143,4 @@ class TransformersBackend:
         self.config = config
 
     def run(self, ctx: StageContext) -> StageOutput:
-        return run_stage(ctx, annotate_demo, "annotate/transformers")
+        return run_stage(ctx, self.config, annotate_demo, "annotate/transformers")

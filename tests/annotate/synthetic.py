@@ -153,9 +153,19 @@ def write_video(path: Path, steps: int, fps: float = 1.0 / CONTROL_DT, size: tup
     return path
 
 
+def prune(node: SegmentNode, depth: int) -> SegmentNode:
+    """The tree cut below ``depth`` (0: the root alone)."""
+    children = [prune(c, depth - 1) for c in node.children] if depth > 0 else []
+    return node.model_copy(update={"children": children})
+
+
 def make_context(tmp_path: Path, config, demos: int = 1, video: bool = True,  # noqa: ANN001
-                 tree_from_truth: bool = True) -> StageContext:
-    """A StageContext with results.record (synthetic demos) and results.segment (trees)."""
+                 tree_from_truth: bool = True, tree_depth: int | None = None) -> StageContext:
+    """A StageContext with results.record (synthetic demos) and results.segment (trees).
+
+    The segment trees are the ground truth (cut at ``tree_depth``), or with
+    ``tree_from_truth=False`` the root alone, a maximally coarse prediction.
+    """
     record_dir = tmp_path / "run" / "record"
     record_dir.mkdir(parents=True, exist_ok=True)
     env = EnvConfig()
@@ -172,7 +182,7 @@ def make_context(tmp_path: Path, config, demos: int = 1, video: bool = True,  # 
             duration_s=truth.t_end, control_dt=CONTROL_DT, obstacle_height=0.8, success=True,
             reason="goal", ground_truth=truth,
         ).model_dump())
-        tree = truth if tree_from_truth else truth.model_copy(update={"children": []})
+        tree = prune(truth, 0 if not tree_from_truth else (tree_depth if tree_depth is not None else 99))
         trees[demo_id] = {"tree": tree.model_dump()}
     return StageContext(
         stage="annotate", config=config, manifest=SimpleNamespace(env=env),

@@ -1,0 +1,54 @@
+"""Clips, keyframes and frame sampling cut from an MP4 with moviepy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from stages.annotate.clips import ClipWindow, DemoVideo, clamp_window, sample_times
+from stages.base import StageError
+from .synthetic import write_video
+
+
+def test_clamp_window_keeps_ranges_inside_the_video() -> None:
+    assert clamp_window(1.0, 2.0, 10.0, 5.0) == ClipWindow(1.0, 2.0)
+    # past the end: the last frame survives instead of an empty clip
+    late = clamp_window(12.0, 14.0, 10.0, 5.0)
+    assert late.t_start == pytest.approx(9.8) and late.t_end == pytest.approx(10.0)
+    # longer than the video: cut at its end; zero-length: one frame long
+    assert clamp_window(9.0, 30.0, 10.0, 5.0).t_end == pytest.approx(10.0)
+    assert clamp_window(3.0, 3.0, 10.0, 5.0).duration == pytest.approx(0.2)
+    with pytest.raises(StageError, match="reversed"):
+        clamp_window(3.0, 2.0, 10.0, 5.0)
+
+
+def test_sample_times_at_fps_then_thinned() -> None:
+    times = sample_times(ClipWindow(0.0, 4.0), fps=1.0, max_frames=8)
+    assert times == pytest.approx([0.5, 1.5, 2.5, 3.5])
+    thinned = sample_times(ClipWindow(0.0, 20.0), fps=2.0, max_frames=5)
+    assert len(thinned) == 5 and thinned[0] == pytest.approx(0.25) and thinned[-1] == pytest.approx(19.75)
+    assert sample_times(ClipWindow(2.0, 2.2), fps=1.0, max_frames=4) == pytest.approx([2.1])
+
+
+def test_cut_writes_clip_of_the_window_and_its_middle_frame(tmp_path) -> None:
+    # 50 frames at 5 fps, brightness ramping with the frame index
+    video_path = write_video(tmp_path / "demo.mp4", 50, fps=5.0)
+    with DemoVideo(video_path) as video:
+        assert video.duration == pytest.approx(10.0, abs=0.21)
+        window = video.window(2.0, 6.0)
+        video.cut(window, tmp_path / "clip.mp4", tmp_path / "key.png")
+        frames = video.sample(window, fps=1.0, max_frames=3, width=32)
+    with DemoVideo(tmp_path / "clip.mp4") as clip:
+        assert clip.duration == pytest.approx(4.0, abs=0.21)
+        first = clip.frame(0.0)
+    # the clip starts at frame 10 of 50: brightness about 255 * 10 / 49
+    assert abs(float(first[:, -8:, 1].mean()) - 255 * 10 / 49) < 12
+    key = np.asarray(Image.open(tmp_path / "key.png"))
+    assert abs(float(key[:, -8:, 1].mean()) - 255 * 20 / 49) < 12  # middle: t = 4 s, frame 20
+    assert len(frames) == 3 and frames[0].size == (32, 24)
+
+
+def test_missing_video_is_a_one_line_error(tmp_path) -> None:
+    with pytest.raises(StageError, match="video not found"):
+        DemoVideo(tmp_path / "nope.mp4")

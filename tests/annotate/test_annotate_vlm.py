@@ -1,0 +1,107 @@
+"""The transformers backend on a tiny randomly initialised Idefics3 built by the test."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from stages.annotate.config import TransformersAnnotateConfig
+from stages.annotate.prompting import build_prompt, load_template, parts_named, prompt_hash
+from stages.annotate.robot_description import DESCRIPTION_PATH
+from stages.base import StageError
+
+from .synthetic import make_context
+from .tiny_vlm import build_tiny_vlm
+
+TEMPLATE = Path(__file__).resolve().parents[2] / "prompts" / "annotate.txt"
+
+
+@pytest.fixture(scope="module")
+def tiny_vlm(tmp_path_factory, synthetic_description) -> Path:
+    corpus = [synthetic_description.read_text(), TEMPLATE.read_text(),
+              "The robot advances, the wheels turn and the shovel touches the ground."] * 3
+    return build_tiny_vlm(tmp_path_factory.mktemp("vlm") / "tiny-idefics3", corpus)
+
+
+def test_prompt_is_the_reports_with_description_and_log() -> None:
+    template = load_template(TEMPLATE)
+    assert template.startswith("You are a specialist in robotics. Here is a description of the robot:")
+    prompt = build_prompt(template, "<robot name='arter'/>", "The robot advances 2.00 m.")
+    assert "description of the robot: <robot name='arter'/>. Analyze as precisely" in prompt
+    assert prompt.endswith("The robot's log for this segment says: The robot advances 2.00 m.")
+    assert "{" not in build_prompt(template, "x", None)
+    assert prompt_hash(prompt) != prompt_hash(build_prompt(template, "x", None))
+    # the committed template embeds the committed, generated description
+    assert "<joint name=\"boom\"" in build_prompt(template, DESCRIPTION_PATH.read_text(), None)
+
+
+def test_template_without_the_description_placeholder_is_rejected(tmp_path) -> None:
+    bad = tmp_path / "prompt.txt"
+    bad.write_text("Describe the video.")
+    with pytest.raises(StageError, match="lacks the {robot_description} placeholder"):
+        load_template(bad)
+
+
+def test_parts_named_in_free_text() -> None:
+    text = "The wheels turn while the bucket is lowered; the stabilizers and the Boom hold."
+    assert parts_named(text) == ["wheels", "boom", "shovel", "legs"]
+    assert parts_named("The robot stops.") == []
+
+
+@pytest.mark.slow
+def test_backend_end_to_end_on_a_tiny_model(tmp_path, tiny_vlm, synthetic_description) -> None:
+    from stages.annotate.vlm import TransformersBackend
+
+    config = TransformersAnnotateConfig(
+        model_path=str(tiny_vlm), robot_description=str(synthetic_description),
+        num_frames=2, frame_width=64, max_new_tokens=6, clips={"max_depth": 0})
+    # root, three phases, three sub-phases of the first: every level, few generations
+    ctx = make_context(tmp_path, config, tree_depth=2)
+    tree = ctx.results["segment"]["data"]["demos"]["demo_000"]["tree"]
+    tree["children"][1]["children"] = tree["children"][2]["children"] = []
+    out = TransformersBackend(config).run(ctx)
+    updates = out.node_updates["demo_000"]
+    assert sorted(updates) == ["0", "1", "1.1", "1.2", "1.3", "2", "3"]
+    node = updates["1.2"]["annotation"]
+    assert node["backend"] == "transformers" and node["model_type"] == "idefics3"
+    assert node["model"].endswith("tiny-idefics3") and len(node["prompt_sha256"]) == 16
+    assert node["frames"] == 2 and node["generation"]["max_new_tokens"] == 6
+    assert node["log_summary"].startswith("The robot advances 3.60 m")
+    assert isinstance(node["raw"], str) and node["text"] == " ".join(node["raw"].split())
+    assert node["parts"] == parts_named(node["text"])
+    # different segments, different log summaries, so different prompts
+    assert node["prompt_sha256"] != updates["1.3"]["annotation"]["prompt_sha256"]
+    assert "clip" in updates["0"]["annotation"] and "clip" not in updates["1.2"]["annotation"]
+    assert out.metrics["nodes"] == 7 and out.metrics["leaves"] == 5
+    assert 0 <= out.metrics["parts_match"] <= 5 and out.metrics["seconds_per_node"] > 0
+    # greedy decoding is deterministic: the same node again gives the same raw text
+    from stages.annotate.inputs import demo_jobs
+    from stages.annotate.vlm import annotate_demo
+
+    ctx = make_context(tmp_path / "again", config, tree_depth=1)
+    tree = ctx.results["segment"]["data"]["demos"]["demo_000"]["tree"]
+    tree["children"] = []
+    again = annotate_demo(demo_jobs(ctx, config)[0][0])["annotations"]["0"]
+    assert again["raw"] == updates["0"]["annotation"]["raw"]
+
+
+def test_missing_model_path_is_a_one_line_error_naming_it(tmp_path, synthetic_description) -> None:
+    from stages.annotate.vlm import TransformersBackend
+
+    config = TransformersAnnotateConfig(model_path=str(tmp_path / "no-such-model"),
+                                        robot_description=str(synthetic_description))
+    with pytest.raises(StageError, match=r"vision-language model not found: .*no-such-model") as err:
+        TransformersBackend(config).run(make_context(tmp_path, config))
+    assert "\n" not in str(err.value)
+
+
+def test_folder_without_a_model_is_a_one_line_error(tmp_path, synthetic_description) -> None:
+    from stages.annotate.vlm import TransformersBackend
+
+    (tmp_path / "empty-model").mkdir()
+    config = TransformersAnnotateConfig(model_path=str(tmp_path / "empty-model"),
+                                        robot_description=str(synthetic_description))
+    with pytest.raises(StageError, match="cannot load vision-language model from .*empty-model") as err:
+        TransformersBackend(config).run(make_context(tmp_path, config))
+    assert "\n" not in str(err.value)
