@@ -15,8 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from env.robot_spec import (
-    BOOM_LENGTH, BOOM_PIVOT, DIPPER_LENGTH, FRONT_LEG_VECTOR, HIP_X, JOINT_SPECS,
-    REAR_LOWER_VECTOR, REAR_UPPER_VECTOR, SHOVEL_LINK, SHOVEL_PLATE_HALF, WHEEL_RADIUS,
+    BOOM_LENGTH,
+    BOOM_PIVOT,
+    DIPPER_LENGTH,
+    FRONT_LEG_VECTOR,
+    HIP_X,
+    JOINT_SPECS,
+    REAR_LOWER_VECTOR,
+    REAR_UPPER_VECTOR,
+    SHOVEL_LINK,
+    SHOVEL_PLATE_HALF,
+    WHEEL_RADIUS,
 )
 
 #: wrist height above the ground point the plate's bottom centre rests on

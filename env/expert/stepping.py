@@ -29,7 +29,11 @@ import numpy as np
 
 from env.arter_env import ArterEnv
 from env.expert.kinematics import (
-    WRIST_ABOVE_PLATE, arm_ik, front_hub_offset, rear_hub_offset, to_frame,
+    WRIST_ABOVE_PLATE,
+    arm_ik,
+    front_hub_offset,
+    rear_hub_offset,
+    to_frame,
 )
 from env.expert.phases import build_tree, leaf_ids
 from env.joints import ALL_JOINTS, WHEEL_JOINTS, part_of
