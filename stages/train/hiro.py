@@ -104,19 +104,29 @@ class TD3:
 
 # ---------------------------------------------------------------- the two-level agent
 
+def feature_source(env: Any) -> Any:
+    """The env (or the env inside wrappers and task envs) that has ``features`` and
+    ``raw_features()``: gymnasium wrappers hold it in ``.env``, the train stage's task envs
+    in ``.base``."""
+    target, seen = env, 0
+    while target is not None and seen < 16:
+        if hasattr(target, "features") and callable(getattr(target, "raw_features", None)):
+            return target
+        target = getattr(target, "env", None) or getattr(target, "base", None)
+        seen += 1
+    raise ValueError("HIRO needs an env with `features` and `raw_features()`")
+
+
 class SubgoalReader:
     """The subgoal features of an env's current state, in raw (physical) units."""
 
     def __init__(self, env: Any, names: Sequence[str]) -> None:
-        try:
-            features = env.get_wrapper_attr("features")
-            self._raw = env.get_wrapper_attr("raw_features")
-        except AttributeError:
-            raise ValueError("HIRO needs an env with `features` and `raw_features()`") from None
+        source = feature_source(env)
         for name in names:
-            if name not in features:
+            if name not in source.features:
                 raise ValueError(f"subgoal_features: the env has no feature {name!r}")
-        self.index = np.array([features[n] for n in names], dtype=np.int64)
+        self.index = np.array([source.features[n] for n in names], dtype=np.int64)
+        self._raw = source.raw_features
 
     def __call__(self) -> np.ndarray:
         return np.asarray(self._raw(), dtype=np.float32)[self.index]
@@ -307,9 +317,14 @@ class HiroAgent:
         candidates = torch.maximum(torch.minimum(candidates, scale), -scale)
         m = candidates.shape[1]
         goals = start[:, None, None] + candidates[:, :, None] - seg_sg[:, None, :self.c]
-        obs = batch["seg_obs"].unsqueeze(1).expand(n, m, self.c, self.obs_dim)
-        x = torch.cat([obs, goals / scale], -1).reshape(n * m * self.c, -1)  # 2-D matmul is ~4x faster
-        mu = self.low.actor(x).reshape(n, m, self.c, self.act_dim)
+        # The first layer is affine in [obs, goal]: its observation part is shared by all m
+        # candidates, so it is computed once per stored step instead of m times.
+        first, rest = self.low.actor[0], self.low.actor[1:]
+        w_obs, w_goal = first.weight[:, :self.obs_dim], first.weight[:, self.obs_dim:]
+        h_obs = batch["seg_obs"].reshape(n * self.c, self.obs_dim) @ w_obs.T
+        h_goal = (goals / scale).reshape(n, m * self.c, self.k) @ w_goal.T
+        h = h_goal.view(n, m, self.c, -1) + h_obs.view(n, 1, self.c, -1) + first.bias
+        mu = rest(h.view(n * m * self.c, -1)).view(n, m, self.c, self.act_dim)  # 2-D: ~4x faster
         sq_error = (batch["seg_act"].unsqueeze(1) - mu).pow(2).sum(-1)
         log_likelihood = -0.5 * (sq_error * mask.unsqueeze(1)).sum(-1)
         best = log_likelihood.argmax(1)
@@ -349,34 +364,90 @@ class HiroAgent:
                     "low_actor": self.low.actor.state_dict(),
                     "high_actor": self.high.actor.state_dict()}, path)
 
-    def controller(self, env: Any | None = None) -> "HiroController":
-        return HiroController(self, env if env is not None else self.env)
+    def controller(self) -> "HiroController":
+        return HiroController(self)
 
 
 class HiroController:
-    """The greedy two-level policy: a subgoal every ``c`` steps, goal transition in between."""
+    """The greedy two-level policy: a subgoal every ``c`` steps, goal transition in between.
 
-    def __init__(self, agent: HiroAgent, env: Any) -> None:
+    Follows the train stage's controller protocol (``reset(env)``, ``act(obs, env)``), so
+    the shared full-task evaluation runs it; ``subgoals`` keeps the absolute targets the
+    high level set in the current episode (what the report read HIRO's behaviour from).
+    """
+
+    def __init__(self, agent: HiroAgent) -> None:
         self.agent = agent
-        self.subgoal = SubgoalReader(env, agent.config.subgoal_features)
-        self.subgoals: list[np.ndarray] = []  # absolute targets, for inspection
+        self.links: list[dict[str, Any]] = []
+        self.subgoals: list[list[float]] = []
+        self._reader: SubgoalReader | None = None
+        self._reader_env: Any = None
 
-    def reset(self, obs: np.ndarray) -> None:
+    def reset(self, env: Any) -> None:
+        if env is not self._reader_env:
+            self._reader = SubgoalReader(env, self.agent.config.subgoal_features)
+            self._reader_env = env
         self.t = 0
         self.goal = np.zeros(self.agent.k, np.float32)
-        self.sg = self.subgoal()
+        self.sg = self._reader()
         self.subgoals = []
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
         agent = self.agent
-        sg = self.subgoal()
+        sg = self._reader()
         obs = np.asarray(obs, np.float32)
         if self.t % agent.c == 0:
             self.goal = agent.high.act(obs) * agent.scale
-            self.subgoals.append(sg + self.goal)
+            self.subgoals.append((sg + self.goal).tolist())
         else:
             self.goal = self.sg + self.goal - sg
         self.sg = sg
         self.t += 1
         action = agent.low.act(np.concatenate([obs, self.goal / agent.scale]))
         return agent.to_env_action(action)
+
+
+# ---------------------------------------------------------------- the train-stage backend
+
+class HiroBackend:
+    """``hiro`` train backend: HIRO on the full ARTER task, evaluated like the other trainers.
+
+    Writes under ``<run_dir>/train/hiro/``: ``checkpoints/last.pt`` (resumed from when the
+    stage reruns after an interruption), ``tensorboard/``, ``hiro.pt`` (both actors),
+    ``curves.png``/``curve.json`` and the shared evaluation (``evaluation.json``, MP4).
+    """
+
+    name: ClassVar[str] = "hiro"
+    version: ClassVar[str] = "1"
+
+    def __init__(self, config: HiroTrainConfig) -> None:
+        self.config = config
+
+    def run(self, ctx: StageContext) -> StageOutput:
+        from stages.train.hrl_common import evaluate_and_report, make_task_env, task_start_states
+
+        cfg = self.config
+        out_dir = ctx.stage_dir / "hiro"
+        out_dir.mkdir(parents=True, exist_ok=True)
+        start_states = task_start_states(ctx, cfg)
+        env = make_task_env(ctx, cfg, start_states)
+        try:
+            try:
+                agent = HiroAgent(env, cfg, ctx.seed + cfg.seed_offset)
+            except ValueError as exc:
+                raise StageError(f"train (hiro): {exc}") from None
+            resumed = (out_dir / "checkpoints" / "last.pt").exists() and cfg.resume
+            started = time.perf_counter()
+            try:
+                agent.learn(cfg.total_steps, out_dir)
+            except ValueError as exc:  # a checkpoint from other settings
+                raise StageError(f"train (hiro): {exc}; delete {ctx.rel(out_dir / 'checkpoints')} "
+                                 "or set resume to false") from None
+            seconds = time.perf_counter() - started
+        finally:
+            env.close()
+        if resumed:
+            ctx.log(f"hiro: resumed from the checkpoint in {ctx.rel(out_dir / 'checkpoints')}")
+        return evaluate_and_report(ctx, cfg, "hiro", agent, agent.controller(), out_dir, start_states,
+                                   {"train_seconds": round(seconds, 1),
+                                    "relabel_changed": round(agent.relabel_changed, 3)})

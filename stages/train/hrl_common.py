@@ -206,8 +206,8 @@ class Checkpointer:
 
 def check_same_model(saved: dict[str, Any], current: dict[str, Any]) -> None:
     """A checkpoint resumes only under the settings that shape the model and its data."""
-    free = {"total_steps", "resume", "progress_bar", "eval_episodes", "eval_max_steps",
-            "log_every", "checkpoint_every", "torch_threads"}
+    free = {"total_steps", "resume", "progress_bar", "evaluation", "log_every",
+            "checkpoint_every", "torch_threads"}
     for key in sorted(set(saved) | set(current)):
         if key not in free and saved.get(key) != current.get(key):
             raise ValueError(f"checkpoint was made with {key}={saved.get(key)!r}, "
@@ -296,14 +296,79 @@ def save_curve(curve: Sequence[Sequence[float]], png: Path, json_path: Path, tit
 
 def run_episode(env: Any, controller: Any, seed: int | None = None,
                 max_steps: int | None = None) -> dict[str, Any]:
-    """One episode of ``controller`` (``reset(obs)``, ``act(obs) -> action``) in ``env``."""
+    """One episode of ``controller`` in any gymnasium env.
+
+    Controllers follow the train stage's protocol (stages.train.evaluation): ``reset(env)``
+    after the env's reset, then ``act(obs, env) -> action``.
+    """
     obs, info = env.reset(seed=seed)
-    controller.reset(obs)
+    controller.reset(env)
     total, steps, terminated = 0.0, 0, False
     while True:
-        obs, reward, terminated, truncated, info = env.step(controller.act(obs))
+        obs, reward, terminated, truncated, info = env.step(controller.act(obs, env))
         total += float(reward)
         steps += 1
         if terminated or truncated or (max_steps is not None and steps >= max_steps):
             break
     return {"return": total, "length": steps, "terminated": bool(terminated), "info": info}
+
+
+# ---------------------------------------------------------------- the ARTER task (backends)
+
+def task_start_states(ctx: Any, config: Any) -> np.ndarray | None:
+    """None (the env's own reset) or the reference demo's first state, as the ppo backend."""
+    if config.start == "env":
+        return None
+    from stages.train.ppo_backend import load_demo_states, reference_demo
+
+    return load_demo_states(ctx, reference_demo(ctx, config.demo_id))[:1]
+
+
+def make_task_env(ctx: Any, config: Any, start_states: np.ndarray | None) -> Any:
+    """The full ARTER task from the manifest's env section (shared StartStateEnv)."""
+    from stages.train.option_env import StartStateEnv
+
+    noise = config.evaluation.start_noise
+    return StartStateEnv(ctx.env_config.model_dump(), start_states, noise, noise)
+
+
+def evaluate_and_report(ctx: Any, config: Any, name: str, agent: Any, controller: Any,
+                        out_dir: Path, start_states: np.ndarray | None,
+                        extra_metrics: dict[str, Any] | None = None) -> Any:
+    """Shared full-task evaluation, curve PNG/JSON, model file and the StageOutput."""
+    from stages.base import StageOutput
+    from stages.train.ppo_backend import film_and_eval
+
+    model_path = out_dir / f"{name}.pt"
+    agent.save(model_path)
+    curve_png, curve_json = out_dir / "curves.png", out_dir / "curve.json"
+    save_curve(agent.curve, curve_png, curve_json, f"{name}: episode return on the ARTER task")
+    seeds = [ctx.seed * 1000 + 500 + i for i in range(config.evaluation.episodes)]
+    result = film_and_eval(ctx.env_config.model_dump(), start_states, controller, config.evaluation,
+                           seeds, out_dir / "best_episode.mp4")
+    summary = result["summary"]
+    extra = dict(extra_metrics or {})
+    (out_dir / "evaluation.json").write_text(json.dumps({**result, **extra}, indent=1, default=float))
+    metrics: dict[str, Any] = {
+        "backend": name,
+        "task_reward": summary["return_mean"],
+        "progress": summary["progress_mean"],
+        "max_progress": summary["max_progress_mean"],
+        "task_success": summary["success_rate"],
+        "crossed_obstacle": summary["crossed_rate"],
+        "falls": summary["fall_rate"],
+        "collisions": summary["collision_rate"],
+        "steps": int(agent.step),
+        "episodes": int(agent.episodes),
+        "curve": short_curve(agent.curve),
+        "evaluation": summary,
+        **extra,
+    }
+    artifacts = {"model": ctx.rel(model_path), "curves": ctx.rel(curve_png),
+                 "curve": ctx.rel(curve_json), "evaluation": ctx.rel(out_dir / "evaluation.json"),
+                 "checkpoint": ctx.rel(out_dir / "checkpoints" / "last.pt"),
+                 "tensorboard": ctx.rel(out_dir / "tensorboard")}
+    if result["video"]:
+        artifacts["best_episode"] = ctx.rel(result["video"])
+    return StageOutput(data={"env_steps": int(agent.step), "config": config.model_dump()},
+                       metrics=metrics, artifacts=artifacts)

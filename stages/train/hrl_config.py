@@ -13,6 +13,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from env.features import feature_names
+from stages.train.config import EvaluationConfig
 
 
 class _RunSettings(BaseModel):
@@ -30,9 +31,15 @@ class _RunSettings(BaseModel):
         2_000, ge=1, description="Save a checkpoint at the first episode end after every N steps."
     )
     resume: bool = Field(True, description="Continue from the last checkpoint when one exists.")
-    eval_episodes: int = Field(3, ge=1, description="Greedy episodes on the full task at the end.")
-    eval_max_steps: int | None = Field(
-        None, ge=1, description="Step limit of an evaluation episode (default: the env's)."
+    start: Literal["env", "demo"] = Field(
+        "env",
+        description="Episodes start at the env's own reset state, or at the reference demo's "
+        "first state with noise (needs results.record), as the ppo backend can.",
+    )
+    demo_id: str | None = Field(None, description="Reference demo; default the first success.")
+    evaluation: EvaluationConfig = Field(
+        default_factory=lambda: EvaluationConfig(episodes=3),
+        description="Full-task evaluation, shared with the other train backends.",
     )
     log_every: int = Field(500, ge=1, description="TensorBoard loss scalars every N steps.")
     progress_bar: bool = Field(True, description="Show a tqdm progress bar while training.")

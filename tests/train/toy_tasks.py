@@ -70,8 +70,8 @@ class RandomController:
         self.space = space
         self.space.seed(seed)
 
-    def reset(self, obs: np.ndarray) -> None:
+    def reset(self, env: gym.Env) -> None:
         pass
 
-    def act(self, obs: np.ndarray) -> Any:
+    def act(self, obs: np.ndarray, env: gym.Env) -> Any:
         return self.space.sample()
