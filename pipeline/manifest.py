@@ -22,6 +22,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    ValidationError,
     create_model,
     field_validator,
     model_validator,
@@ -29,6 +30,7 @@ from pydantic import (
 
 from env.config import EnvConfig
 from pipeline import registry
+from pipeline.errors import ROOT, validation_problems
 from stages import STAGE_ORDER
 from stages.types import DemoRecord, SegmentNode
 
@@ -108,41 +110,11 @@ class HistoryEntry(BaseModel):
     error: Optional[str] = None
 
 
-def _check_record_data(data: dict[str, Any]) -> dict[str, Any]:
-    for demo in data.get("demos", []) or []:
-        DemoRecord.model_validate(demo)
-    return data
-
-
-def _check_segment_data(data: dict[str, Any]) -> dict[str, Any]:
-    demos = data.get("demos", {}) or {}
-    if not isinstance(demos, dict):
-        raise ValueError("data.demos must map demo_id to {'tree': ...}")
-    for entry in demos.values():
-        if isinstance(entry, dict) and "tree" in entry:
-            SegmentNode.model_validate(entry["tree"])
-    return data
-
-
-class RecordResult(StageResult):
-    @field_validator("data")
-    @classmethod
-    def _demos(cls, data: dict[str, Any]) -> dict[str, Any]:
-        return _check_record_data(data)
-
-
-class SegmentResult(StageResult):
-    @field_validator("data")
-    @classmethod
-    def _trees(cls, data: dict[str, Any]) -> dict[str, Any]:
-        return _check_segment_data(data)
-
-
 class Results(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    record: Optional[RecordResult] = None
-    segment: Optional[SegmentResult] = None
+    record: Optional[StageResult] = None
+    segment: Optional[StageResult] = None
     annotate: Optional[StageResult] = None
     reward: Optional[StageResult] = None
     train: Optional[StageResult] = None
@@ -289,6 +261,40 @@ def _artifact_problem(rel: str, run_dir_rel: str) -> str | None:
     return None if inside else f"path {rel!r} escapes the run folder {run_dir_rel!r}"
 
 
+def _model_problems(model: type[BaseModel], value: Any, where: str) -> list[tuple[str, str]]:
+    try:
+        model.model_validate(value)
+    except ValidationError as exc:
+        return [(where + ("" if path == ROOT else ("" if path.startswith("[") else ".") + path),
+                 message) for path, message in validation_problems(exc, value)]
+    return []
+
+
+def data_problems(manifest: ManifestBase) -> list[tuple[str, str]]:
+    """The shared data types inside results: record's demos and segment's trees."""
+    problems: list[tuple[str, str]] = []
+    record, segment = manifest.results.record, manifest.results.segment
+    if record is not None:
+        demos = record.data.get("demos", [])
+        if not isinstance(demos, list):
+            problems.append(("results.record.data.demos", "must be a list of demo records"))
+        else:
+            for i, demo in enumerate(demos):
+                problems += _model_problems(DemoRecord, demo, f"results.record.data.demos[{i}]")
+    if segment is not None:
+        demos = segment.data.get("demos", {})
+        if not isinstance(demos, dict):
+            problems.append(("results.segment.data.demos", "must map demo_id to {\"tree\": ...}"))
+        else:
+            for demo_id, entry in demos.items():
+                where = f"results.segment.data.demos.{demo_id}"
+                if not isinstance(entry, dict) or "tree" not in entry:
+                    problems.append((where, "must be an object with a \"tree\""))
+                else:
+                    problems += _model_problems(SegmentNode, entry["tree"], where + ".tree")
+    return problems
+
+
 def path_problems(manifest: ManifestBase) -> list[tuple[str, str]]:
     """Artifact paths in results that are absolute or lead out of the run folder."""
     problems: list[tuple[str, str]] = []
@@ -304,7 +310,7 @@ def path_problems(manifest: ManifestBase) -> list[tuple[str, str]]:
         if stage == "record":
             for i, demo in enumerate(result.data.get("demos", []) or []):
                 for key in ("csv", "npz", "video", "sheet"):
-                    rel = demo.get(key)
+                    rel = demo.get(key) if isinstance(demo, dict) else None
                     why = _artifact_problem(rel, run_dir) if rel is not None else None
                     if why:
                         problems.append((f"results.record.data.demos[{i}].{key}", why))

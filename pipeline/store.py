@@ -23,7 +23,13 @@ from filelock import FileLock, Timeout
 from pydantic import ValidationError
 
 from pipeline.errors import ROOT, ManifestError, validation_problems
-from pipeline.manifest import ManifestBase, manifest_model, migrate, path_problems
+from pipeline.manifest import (
+    ManifestBase,
+    data_problems,
+    manifest_model,
+    migrate,
+    path_problems,
+)
 from stages.base import StageError
 
 MAX_MANIFEST_BYTES = 50_000_000  # manifests hold paths and trees, never bulk data
@@ -98,7 +104,7 @@ def validate_raw(path: Path, raw: dict[str, Any]) -> LoadedManifest:
         manifest = manifest_model().model_validate(raw)
     except ValidationError as exc:
         raise ManifestError(str(path), validation_problems(exc, raw)) from None
-    problems = path_problems(manifest)
+    problems = data_problems(manifest) or path_problems(manifest)
     if problems:
         raise ManifestError(str(path), problems)
     return LoadedManifest(path=path, raw=raw, manifest=manifest)
@@ -135,6 +141,13 @@ def write_atomic(path: Path, text: str) -> None:
         os.close(dir_fd)
 
 
+def _remove_orphan_temp_files(path: Path) -> None:
+    """Temp files of writers killed mid-write; only a lock holder writes them, so under the
+    lock any that exist are orphans."""
+    for orphan in path.resolve().parent.glob(f".{path.name}.*.tmp"):
+        orphan.unlink(missing_ok=True)
+
+
 def manifest_lock(path: Path) -> FileLock:
     return FileLock(str(path) + ".lock", timeout=LOCK_TIMEOUT_S)
 
@@ -148,6 +161,7 @@ def update_manifest(path: str | Path, change: Callable[[dict[str, Any]], None]) 
     path = Path(path)
     try:
         with manifest_lock(path):
+            _remove_orphan_temp_files(path)
             current = validate_raw(path, read_raw(path))
             raw = json.loads(json.dumps(current.raw))  # a private deep copy
             change(raw)

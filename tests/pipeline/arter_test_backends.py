@@ -1,0 +1,183 @@
+"""Test-only backends for every stage, registered when this module is imported.
+
+In-process tests import it; subprocesses (``arter run`` in a test) load it through
+``ARTER_PLUGINS=arter_test_backends`` with this folder on ``PYTHONPATH``. The backends do
+small, deterministic, checkable work: record maps a task over items (so the runner is
+exercised), segment builds a two-level tree per demo from record's output, annotate and
+reward fill node fields, train reports metrics. ``fail`` and ``sleep_s`` drive the failure,
+kill and concurrency tests.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.registry import register_backend
+from stages.base import StageContext, StageError, StageOutput
+from stages.types import SegmentNode
+
+HERE = Path(__file__).resolve().parent
+
+
+class _Base(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    fail: bool = False
+    sleep_s: float = Field(0.0, ge=0)
+
+
+class RecordTestConfig(_Base):
+    backend: Literal["test_record"] = "test_record"
+    items: int = Field(4, ge=1, le=64, description="How many items to map.")
+    artifact: str = Field("values.txt", description="File name written under the stage dir.")
+    raw_artifact: str | None = Field(None, description="Stored as an artifact path verbatim.")
+
+
+class SegmentTestConfig(_Base):
+    backend: Literal["test_segment"] = "test_segment"
+    parts: int = Field(2, ge=1, le=8)
+
+
+class AnnotateTestConfig(_Base):
+    backend: Literal["test_annotate"] = "test_annotate"
+    prefix: str = "moves"
+    bad_field: bool = False
+
+
+class RewardTestConfig(_Base):
+    backend: Literal["test_reward"] = "test_reward"
+    scale: float = 1.0
+
+
+class TrainTestConfig(_Base):
+    backend: Literal["test_train"] = "test_train"
+    steps: int = Field(10, ge=1)
+
+
+def seeded_value(job: tuple[int, int]) -> dict[str, object]:
+    """Per-item work: a deterministic function of (seed, index), plus who computed it."""
+    seed, index = job
+    digest = hashlib.sha256(f"{seed}:{index}".encode()).hexdigest()
+    return {"index": index, "value": int(digest[:8], 16) % 1000, "pid": os.getpid()}
+
+
+def _pause_or_fail(config: _Base, stage: str) -> None:
+    if config.sleep_s:
+        time.sleep(config.sleep_s)
+    if config.fail:
+        raise StageError(f"{stage} test backend failed on purpose")
+
+
+class RecordTestBackend:
+    name = "test_record"
+    version = "1"
+
+    def __init__(self, config: RecordTestConfig) -> None:
+        self.config = config
+
+    def run(self, ctx: StageContext) -> StageOutput:
+        _pause_or_fail(self.config, "record")
+        rows = ctx.map(seeded_value, [(ctx.seed, i) for i in range(self.config.items)])
+        values = [row["value"] for row in rows]
+        out = ctx.stage_dir / self.config.artifact
+        out.write_text("\n".join(map(str, values)) + "\n")
+        artifacts = {"values": ctx.rel(out)}
+        if self.config.raw_artifact is not None:
+            artifacts["raw"] = self.config.raw_artifact
+        return StageOutput(
+            data={"values": values, "workers_pids": sorted({row["pid"] for row in rows})},
+            metrics={"items": len(values), "total": sum(values)},
+            artifacts=artifacts,
+        )
+
+
+class SegmentTestBackend:
+    name = "test_segment"
+    version = "1"
+
+    def __init__(self, config: SegmentTestConfig) -> None:
+        self.config = config
+
+    def run(self, ctx: StageContext) -> StageOutput:
+        _pause_or_fail(self.config, "segment")
+        values = ctx.upstream("record")["data"]["values"]
+        steps = len(values) * 10
+        parts = self.config.parts
+        bounds = [round(i * steps / parts) for i in range(parts + 1)]
+        children = [
+            SegmentNode(id=str(i + 1), start=a, end=b, t_start=a * 0.2, t_end=b * 0.2,
+                        label=f"part {i + 1}")
+            for i, (a, b) in enumerate(zip(bounds, bounds[1:]))
+        ]
+        tree = SegmentNode(id="0", start=0, end=steps, t_start=0.0, t_end=steps * 0.2,
+                           label="whole", children=children)
+        return StageOutput(data={"demos": {"demo_000": {"tree": tree.model_dump()}}},
+                           metrics={"leaves": parts})
+
+
+class AnnotateTestBackend:
+    name = "test_annotate"
+    version = "1"
+
+    def __init__(self, config: AnnotateTestConfig) -> None:
+        self.config = config
+
+    def run(self, ctx: StageContext) -> StageOutput:
+        _pause_or_fail(self.config, "annotate")
+        updates: dict[str, dict[str, dict[str, object]]] = {}
+        for demo_id, entry in ctx.upstream("segment")["data"]["demos"].items():
+            tree = SegmentNode.model_validate(entry["tree"])
+            field = "reward" if self.config.bad_field else "annotation"
+            updates[demo_id] = {node.id: {field: {"text": f"{self.config.prefix} {node.label}"}}
+                                for node in tree.walk()}
+        return StageOutput(node_updates=updates, metrics={"annotated": sum(map(len, updates.values()))})
+
+
+class RewardTestBackend:
+    name = "test_reward"
+    version = "1"
+
+    def __init__(self, config: RewardTestConfig) -> None:
+        self.config = config
+
+    def run(self, ctx: StageContext) -> StageOutput:
+        _pause_or_fail(self.config, "reward")
+        updates: dict[str, dict[str, dict[str, object]]] = {}
+        for demo_id, entry in ctx.upstream("segment")["data"]["demos"].items():
+            tree = SegmentNode.model_validate(entry["tree"])
+            updates[demo_id] = {
+                leaf.id: {"reward": {"expression": f"{self.config.scale} * -abs(goal_dx)",
+                                     "termination": "goal_dx < 1"}}
+                for leaf in tree.leaves()
+            }
+        return StageOutput(node_updates=updates, metrics={"rewards": len(updates)})
+
+
+class TrainTestBackend:
+    name = "test_train"
+    version = "1"
+
+    def __init__(self, config: TrainTestConfig) -> None:
+        self.config = config
+
+    def run(self, ctx: StageContext) -> StageOutput:
+        _pause_or_fail(self.config, "train")
+        demos = ctx.upstream("record")["data"]["values"]
+        return StageOutput(metrics={"success_rate": 0.5, "steps": self.config.steps,
+                                    "demos": len(demos), "seed": ctx.seed})
+
+
+for _stage, _config, _backend in (
+    ("record", RecordTestConfig, RecordTestBackend),
+    ("segment", SegmentTestConfig, SegmentTestBackend),
+    ("annotate", AnnotateTestConfig, AnnotateTestBackend),
+    ("reward", RewardTestConfig, RewardTestBackend),
+    ("train", TrainTestConfig, TrainTestBackend),
+):
+    register_backend(_stage, _config, _backend)
