@@ -30,20 +30,31 @@ class Thresholds(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
+    joint_travel: float = Field(
+        0.03, ge=0,
+        description="A joint moved when its position swept at least this much (rad or m) ...",
+    )
     joint_travel_fraction: float = Field(
-        0.02, gt=0, le=1,
-        description="A joint moved when its position swept at least this fraction of its range.",
+        0.0, ge=0, le=1,
+        description="... and at least this fraction of its range (unlimited: of a full turn).",
     )
-    joint_speed_fraction: float = Field(
-        0.05, gt=0, le=1,
-        description="... or its mean |velocity| reached this fraction of its speed limit.",
+    joint_speed_fraction: float | None = Field(
+        None, gt=0, le=1,
+        description="Also moved when its mean |velocity| reached this fraction of its speed "
+        "limit (None: position travel only; vibration makes speeds noisy).",
     )
-    wheel_speed: float = Field(0.3, gt=0, description="Wheels turn above this mean |rad/s|.")
-    base_distance: float = Field(0.15, gt=0, description="Base advances/reverses beyond this (m).")
+    wheel_rotation: float = Field(
+        1.0, gt=0, description="Wheels moved when they turned through this angle (rad)."
+    )
+    base_distance: float = Field(
+        0.3, gt=0, description="Base advances/reverses beyond this (m); pushing with the arm "
+        "or turning the cabin shoves the expert's machine up to about 0.25 m.")
     base_height: float = Field(0.08, gt=0, description="Base lifts/lowers beyond this (m).")
     turn_angle_deg: float = Field(5.0, gt=0, description="Base yaw change counted as a turn.")
-    wheel_contact: float = Field(0.03, ge=0, description="A wheel touches below this clearance (m).")
-    wheel_lifted: float = Field(0.05, gt=0, description="A wheel is off the ground above this (m).")
+    wheel_contact: float = Field(
+        0.05, ge=0, description="A wheel touches below this clearance (m); an unloading wheel "
+        "rises a few cm before it leaves.")
+    wheel_lifted: float = Field(0.1, gt=0, description="A wheel is off the ground above this (m).")
     shovel_contact: float = Field(0.05, ge=0, description="Shovel tip touches below this height (m).")
 
     @field_validator("wheel_lifted")

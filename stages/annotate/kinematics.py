@@ -68,6 +68,7 @@ class SegmentRows:
 
     states: pd.DataFrame
     during: pd.DataFrame
+    dt: float  # control step (s), from the log's time column
 
 
 def segment_rows(log: pd.DataFrame, start: int, end: int) -> SegmentRows:
@@ -82,7 +83,14 @@ def segment_rows(log: pd.DataFrame, start: int, end: int) -> SegmentRows:
         # A segment at the very end of the log: compare with the step before it.
         states = log.loc[(steps >= max(start - 1, 0)) & (steps <= last)]
     during = log.loc[(steps >= start) & (steps < end)]
-    return SegmentRows(states, during if len(during) else states)
+    return SegmentRows(states, during if len(during) else states, _control_dt(log))
+
+
+def _control_dt(log: pd.DataFrame) -> float:
+    times = _column(log, "time")
+    if len(times) < 2:
+        raise StageError("log has fewer than two rows: no control step")
+    return float(np.median(np.diff(times)))
 
 
 def _yaw(frame: pd.DataFrame) -> np.ndarray:
@@ -102,6 +110,7 @@ def moved_parts(rows: SegmentRows, limits: dict[str, JointLimit],
                 thresholds: Thresholds) -> list[dict]:
     """Part groups that moved, each with the signed change of its joints."""
     found: dict[str, dict] = {}
+    dt = rows.dt
     for joint in ALL_JOINTS:
         dq_name = f"dq_{joint}"
         if dq_name not in rows.during.columns:
@@ -109,21 +118,24 @@ def moved_parts(rows: SegmentRows, limits: dict[str, JointLimit],
         dq = _column(rows.during, dq_name)
         limit = limits.get(joint)
         if joint in WHEEL_JOINTS:
-            mean_speed = float(np.mean(dq))
-            moved = float(np.mean(np.abs(dq))) >= thresholds.wheel_speed
-            change, unit = mean_speed, "rad/s"
-            direction = _direction(mean_speed, 0.5 * thresholds.wheel_speed)
+            # No wheel angle in the log: integrate its speed over the segment's steps.
+            angle = np.concatenate([[0.0], np.cumsum(dq) * dt])
+            change, unit = float(angle[-1]), "rad"
+            travel = float(np.max(angle) - np.min(angle))
+            moved = travel >= thresholds.wheel_rotation
+            direction = _direction(change, 0.5 * thresholds.wheel_rotation)
         else:
             q = _column(rows.states, f"q_{joint}")
             scale = joint_scale(joint, limit)
             change = float(q[-1] - q[0])
             travel = float(np.max(q) - np.min(q))
-            moved = travel >= thresholds.joint_travel_fraction * scale
-            if limit is not None and limit.velocity:
+            needed = max(thresholds.joint_travel, thresholds.joint_travel_fraction * scale)
+            moved = travel >= needed
+            if thresholds.joint_speed_fraction is not None and limit is not None and limit.velocity:
                 moved = moved or float(np.mean(np.abs(dq))) >= (
                     thresholds.joint_speed_fraction * limit.velocity)
             unit = "m" if joint in PRISMATIC_JOINTS else "rad"
-            direction = _direction(change, 0.5 * thresholds.joint_travel_fraction * scale)
+            direction = _direction(change, 0.5 * needed)
         if not moved:
             continue
         part = next(p for p, joints in PART_GROUPS.items() if joint in joints)
@@ -157,18 +169,19 @@ def base_motion(rows: SegmentRows, thresholds: Thresholds) -> dict:
     dx, dy, dz = float(x[-1] - x[0]), float(y[-1] - y[0]), float(z[-1] - z[0])
     yaw = _yaw(rows.states)
     dyaw = math.degrees(float(yaw[-1] - yaw[0]))
-    if abs(dx) >= thresholds.base_distance:
-        motion = "advance" if dx > 0 else "reverse"
-    elif abs(dz) >= thresholds.base_height:
-        motion = "lift" if dz > 0 else "lower"
-    elif abs(dyaw) >= thresholds.turn_angle_deg:
-        motion = "turn"
-    else:
-        motion = "stop"
+    # Each motion scored by how far past its threshold it went; the largest is the motion
+    # word (a rise of 0.66 m while rolling 1 m is a lift), all of them are listed.
+    scores = {
+        ("advance" if dx > 0 else "reverse"): abs(dx) / thresholds.base_distance,
+        ("lift" if dz > 0 else "lower"): abs(dz) / thresholds.base_height,
+        "turn": abs(dyaw) / thresholds.turn_angle_deg,
+    }
+    motions = [m for m, score in sorted(scores.items(), key=lambda kv: -kv[1]) if score >= 1.0]
+    motion = motions[0] if motions else "stop"
     return {
         "dx": round(dx, 3), "dy": round(dy, 3), "dz": round(dz, 3), "dyaw_deg": round(dyaw, 2),
         "mean_vx": round(float(np.mean(vx)), 3), "max_speed": round(float(np.max(speed)), 3),
-        "motion": motion,
+        "motion": motion, "motions": motions or ["stop"],
     }
 
 

@@ -66,6 +66,13 @@ def describe(record: dict) -> str:
     motion = _MOTION[base["motion"]].format(
         dist=abs(base["dx"]), speed=base["max_speed"], height=abs(base["dz"]),
         yaw=abs(base["dyaw_deg"]))
+    for extra in base["motions"][1:]:
+        if extra in ("advance", "reverse"):
+            motion += f" while rolling {abs(base['dx']):.2f} m {'forward' if extra == 'advance' else 'back'}"
+        elif extra in ("lift", "lower"):
+            motion += f" while its chassis {'rises' if extra == 'lift' else 'sinks'} {abs(base['dz']):.2f} m"
+        elif extra == "turn":
+            motion += f" while turning {abs(base['dyaw_deg']):.0f} degrees"
     if where["start"] == where["end"]:
         place = _WHERE[where["start"]]
     else:

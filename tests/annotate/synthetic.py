@@ -160,19 +160,22 @@ def prune(node: SegmentNode, depth: int) -> SegmentNode:
 
 
 def make_context(tmp_path: Path, config, demos: int = 1, video: bool = True,  # noqa: ANN001
-                 tree_from_truth: bool = True, tree_depth: int | None = None) -> StageContext:
-    """A StageContext with results.record (synthetic demos) and results.segment (trees).
+                 tree_from_truth: bool = True, tree_depth: int | None = None,
+                 logs: list[tuple[pd.DataFrame, SegmentNode]] | None = None) -> StageContext:
+    """A StageContext with results.record (demos) and results.segment (trees).
 
-    The segment trees are the ground truth (cut at ``tree_depth``), or with
-    ``tree_from_truth=False`` the root alone, a maximally coarse prediction.
+    The demos are the synthetic script (``demos`` copies) or the given ``logs`` (log,
+    ground-truth tree) pairs. The segment trees are the ground truth (cut at
+    ``tree_depth``), or with ``tree_from_truth=False`` the root alone, a maximally coarse
+    prediction.
     """
     record_dir = tmp_path / "run" / "record"
     record_dir.mkdir(parents=True, exist_ok=True)
     env = EnvConfig()
+    pairs = logs if logs is not None else [demo_frame(config=env) for _ in range(demos)]
     records, trees = [], {}
-    for i in range(demos):
+    for i, (frame, truth) in enumerate(pairs):
         demo_id = f"demo_{i:03d}"
-        frame, truth = demo_frame(config=env)
         csv = record_dir / f"{demo_id}.csv"
         frame.to_csv(csv, index=False)
         mp4 = write_video(record_dir / f"{demo_id}.mp4", len(frame)) if video else None

@@ -95,7 +95,7 @@ def test_small_motions_stay_below_thresholds(demo, limits) -> None:
     strict = Thresholds(joint_travel_fraction=0.5, joint_speed_fraction=1.0)
     assert "boom" not in annotate(demo, limits, "1.3", strict)["parts"]
     assert "dipper" in annotate(demo, limits, "1.3", strict)["parts"]  # 1.2 rad of 2.2 rad
-    lazy_wheels = Thresholds(wheel_speed=2.5)
+    lazy_wheels = Thresholds(wheel_rotation=13.0)  # 2 rad/s for 6 s: 12 rad
     assert annotate(demo, limits, "1.2", lazy_wheels)["parts"] == []
 
 

@@ -1,0 +1,88 @@
+"""Acceptance on the scripted expert's demonstrations (MuJoCo ARTER, ground-truth trees).
+
+The kinematic annotation of each ground-truth leaf must name the parts the expert's ground
+truth says moved (every true part named, at most one more) for at least 90 % of leaves,
+and describe the base motion of the phases whose motion the script fixes: driving phases
+advance, holding phases stop, the stance rises and sinks, pushes lift the wheels they are
+meant to and set-downs land them.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from stages.annotate.config import KinematicAnnotateConfig
+from stages.annotate.kinematic import KinematicBackend
+
+from .expert_demo import expert_demo
+from .synthetic import make_context
+
+#: leaf id -> what its record must show
+EXPECTED_MOTION = {
+    **{leaf: "advance" for leaf in ("1.2.1", "1.2.2", "1.2.3", "2.1.3", "2.2.1", "2.3.3",
+                                    "3.2.1", "3.2.2", "3.2.3")},
+    **{leaf: "stop" for leaf in ("1.3", "2.1.1", "2.2.2", "2.2.3", "2.3.1", "3.3")},
+    "1.1": "lift", "3.1": "lower",
+}
+EXPECTED_WHEELS = {  # leaf id -> (record key, wheels)
+    "2.1.2": ("wheels_lifted", {"front_left", "front_right"}),
+    "2.3.2": ("wheels_lifted", {"rear_left", "rear_right"}),
+    "2.1.4": ("wheels_landed", {"front_left", "front_right"}),
+    "2.3.4": ("wheels_landed", {"rear_left", "rear_right"}),
+}
+
+
+@pytest.fixture(scope="module")
+def expert_run(tmp_path_factory):
+    # Two demos with the record stage's kind of noise (commands and timing).
+    logs = []
+    for seed in (0, 1):
+        log, truth, success = expert_demo(seed, command_noise=0.05, timing_noise=0.1)
+        assert success
+        logs.append((log, truth))
+    config = KinematicAnnotateConfig(clips={"enabled": False})  # the committed description
+    ctx = make_context(tmp_path_factory.mktemp("expert"), config, video=False, logs=logs)
+    return logs, KinematicBackend(config).run(ctx)
+
+
+@pytest.mark.slow
+def test_named_parts_match_the_ground_truth_for_90_percent_of_leaves(expert_run) -> None:
+    logs, out = expert_run
+    leaves = sum(len(truth.leaves()) for _, truth in logs)
+    assert out.metrics["leaves"] == leaves >= 40
+    assert out.metrics["parts_match"] >= 0.9 * leaves, out.metrics
+
+
+@pytest.mark.slow
+def test_base_motion_and_wheel_events_follow_the_script(expert_run) -> None:
+    logs, out = expert_run
+    checks, wrong = 0, []
+    for index, (_, truth) in enumerate(logs):
+        updates = out.node_updates[f"demo_{index:03d}"]
+        for leaf in truth.leaves():
+            record = updates[leaf.id]["annotation"]["record"]
+            if leaf.id in EXPECTED_MOTION:
+                checks += 1
+                if record["base"]["motion"] != EXPECTED_MOTION[leaf.id]:
+                    wrong.append((index, leaf.id, record["base"]["motion"]))
+            if leaf.id in EXPECTED_WHEELS:
+                key, wheels = EXPECTED_WHEELS[leaf.id]
+                checks += 1
+                if not wheels <= set(record[key]):
+                    wrong.append((index, leaf.id, key, record[key]))
+    # the episode may end on reaching the goal before the last leaf (3.3) runs
+    assert checks >= 2 * (len(EXPECTED_MOTION) + len(EXPECTED_WHEELS)) - 2
+    assert len(wrong) <= 0.1 * checks, wrong
+
+
+@pytest.mark.slow
+def test_every_node_of_the_expert_tree_is_described(expert_run) -> None:
+    logs, out = expert_run
+    for index, (_, truth) in enumerate(logs):
+        updates = out.node_updates[f"demo_{index:03d}"]
+        assert set(updates) == {n.id for n in truth.walk()}
+        root = updates["0"]["annotation"]
+        assert root["record"]["obstacle_position"] == {**root["record"]["obstacle_position"],
+                                                       "start": "before", "end": "past"}
+        assert "wheels" in root["parts"] and "cabin" in root["parts"]
+        assert all(u["annotation"]["text"].startswith("The robot ") for u in updates.values())
