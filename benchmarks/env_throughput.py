@@ -47,56 +47,65 @@ def _make_env(config: EnvConfig):
     return ArterEnv(config)
 
 
-def env_rate(env, steps: int, random_actions: bool, rng: np.random.Generator) -> float:
-    """Control steps/s of one env, resetting when an episode ends."""
+def _timed(fn) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process) spent in fn()."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def env_loop(env, steps: int, random_actions: bool, rng: np.random.Generator) -> None:
+    """``steps`` control steps of one env, resetting when an episode ends."""
     n = env.action_space.shape[0]
     zero = np.zeros(n, dtype=np.float32)
-    start = time.perf_counter()
     for _ in range(steps):
         action = rng.uniform(-1, 1, n).astype(np.float32) if random_actions else zero
         _, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             env.reset()
-    return steps / (time.perf_counter() - start)
 
 
-def raw_rate(model: mujoco.MjModel, data: mujoco.MjData, steps: int, substeps: int) -> float:
-    """Control steps/s of a bare mj_step loop (zero controls) on the same model."""
+def env_rate(env, steps: int, random_actions: bool, rng: np.random.Generator) -> float:
+    """Control steps/s (wall clock) of one env."""
+    wall, _ = _timed(lambda: env_loop(env, steps, random_actions, rng))
+    return steps / wall
+
+
+def raw_loop(model: mujoco.MjModel, data: mujoco.MjData, steps: int, substeps: int) -> None:
+    """A bare mj_step loop (zero controls) on the same model: the physics limit."""
     data.ctrl[:] = 0.0
-    start = time.perf_counter()
     for _ in range(steps):
         mujoco.mj_step(model, data, nstep=substeps)
-    return steps / (time.perf_counter() - start)
 
 
-def _worker_loop(args: tuple[dict, int, int]) -> tuple[int, float]:
-    """One process stepping its own env (no IPC while it runs): (steps, seconds)."""
+def _worker_loop(args: tuple[dict, int, int]) -> tuple[int, float, float]:
+    """One process stepping its own env (no IPC while it runs): (steps, start, end).
+
+    Wall-clock stamps (comparable across processes) let the caller measure the span over
+    which the workers really ran, even if the pool ran two tasks one after the other.
+    """
     config_dict, steps, seed = args
     env = _make_env(EnvConfig.model_validate(config_dict))
     env.reset(seed=seed)
     env_rate(env, max(steps // 10, 1), False, np.random.default_rng(seed))  # warm up
-    start = time.perf_counter()
+    start = time.time()
     env_rate(env, steps, False, np.random.default_rng(seed))
-    elapsed = time.perf_counter() - start
+    end = time.time()
     env.close()
-    return steps, elapsed
+    return steps, start, end
 
 
 def independent_rate(config: EnvConfig, n_procs: int, steps: int, pool) -> float:
     """Total control steps/s of ``n_procs`` processes each running its own env loop."""
-    start = time.perf_counter()
+    # env construction is excluded: each worker times its own stepping loop
     results = pool.map(_worker_loop, [(config.model_dump(), steps, i) for i in range(n_procs)])
-    wall = time.perf_counter() - start
-    del wall  # process start-up is excluded: each worker times its own loop
-    return sum(s for s, _ in results) / max(t for _, t in results)
+    span = max(end for _, _, end in results) - min(start for _, start, _ in results)
+    return sum(steps for steps, _, _ in results) / span
 
 
 def vec_rate(vec_env, steps: int) -> float:
-    """Total control steps/s of a VecEnv under zero actions."""
+    """Total control steps/s of a VecEnv under zero actions (auto-resets included)."""
     actions = np.zeros((vec_env.num_envs, vec_env.action_space.shape[0]), dtype=np.float32)
-    vec_env.reset()
-    for _ in range(max(steps // 10, 2)):  # warm up (pools, page faults)
-        vec_env.step(actions)
     start = time.perf_counter()
     for _ in range(steps):
         vec_env.step(actions)
@@ -123,43 +132,58 @@ def run(quick: bool, profile: bool) -> dict:
 
     config = EnvConfig()
     substeps = config.substeps
-    blocks = 3
-    steps = 150 if quick else 600
-    vec_steps = 100 if quick else 400
+    blocks = 5 if quick else 9
+    steps = 50 if quick else 200
+    vec_steps = 40 if quick else 200
 
     env = _make_env(config)
     env.reset(seed=0)
     base = env.unwrapped
+    start_state = base.get_state()  # the raw loop starts where episodes start (settled)
     raw_data = mujoco.MjData(base.model)
-    mujoco.mj_resetData(base.model, raw_data)
     rng = np.random.default_rng(0)
-    env_rate(env, 20, False, rng)  # warm up
-    raw_rate(base.model, raw_data, 20, substeps)
 
-    env_zero, env_random, raw = [], [], []
-    for _ in range(blocks):  # interleaved so that load changes hit all three alike
-        mujoco.mj_resetData(base.model, raw_data)
-        raw.append(raw_rate(base.model, raw_data, steps, substeps))
-        env.reset(seed=1)
-        env_zero.append(env_rate(env, steps, False, rng))
-        env.reset(seed=2)
-        env_random.append(env_rate(env, steps, True, rng))
-    env_steps = statistics.median(env_zero)
-    raw_steps = statistics.median(raw)
+    def raw_block() -> None:
+        mujoco.mj_setState(base.model, raw_data, start_state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        raw_loop(base.model, raw_data, steps, substeps)
+
+    def env_block(random_actions: bool) -> None:
+        env.reset(options={"state": start_state})
+        env_loop(env, steps, random_actions, rng)
+
+    env_block(False)  # warm up
+    raw_block()
+    timings: dict[str, list[tuple[float, float]]] = {"raw": [], "zero": [], "random": []}
+    for _ in range(blocks):  # short interleaved blocks: a load change hits all three alike
+        timings["raw"].append(_timed(raw_block))
+        timings["zero"].append(_timed(lambda: env_block(False)))
+        timings["random"].append(_timed(lambda: env_block(True)))
+    wall = {k: statistics.median(t[0] for t in v) for k, v in timings.items()}
+    cpu = {k: statistics.median(t[1] for t in v) for k, v in timings.items()}
+    env_steps, raw_steps = steps / wall["zero"], steps / wall["raw"]
     profile_text = profile_env(env, steps) if profile else None
     env.close()
 
-    rates: dict[str, dict[int, float]] = {}
-    for kind in ("subproc", "threaded"):
-        rates[kind] = {}
-        for n in (1, 2):
-            vec = make_vec_env(config, n_envs=n, kind=kind, seed=0)
-            rates[kind][n] = vec_rate(vec, vec_steps)
-            vec.close()
+    setups = [(kind, n) for kind in ("subproc", "threaded") for n in (1, 2)]
+    vecs = {key: make_vec_env(config, n_envs=key[1], kind=key[0], seed=0) for key in setups}
+    samples: dict[tuple[str, int], list[float]] = {key: [] for key in setups}
+    for vec in vecs.values():
+        vec.reset()
+        vec_rate(vec, 10)  # warm up (worker start, pools, page faults)
+    for _ in range(blocks):  # round robin, so a load change hits every setup alike
+        for key, vec in vecs.items():
+            samples[key].append(vec_rate(vec, vec_steps))
+    for vec in vecs.values():
+        vec.close()
+    rates = {kind: {n: statistics.median(samples[(kind, n)]) for n in (1, 2)} for kind in ("subproc", "threaded")}
     ctx = mp.get_context("forkserver")
+    independent_samples: dict[int, list[float]] = {1: [], 2: []}
     with ctx.Pool(2) as pool:
         pool.map(_worker_loop, [(config.model_dump(), 10, i) for i in range(2)])  # start workers
-        independent = {n: independent_rate(config, n, steps, pool) for n in (1, 2)}
+        for _ in range(blocks):
+            for n in (1, 2):
+                independent_samples[n].append(independent_rate(config, n, vec_steps, pool))
+    independent = {n: statistics.median(v) for n, v in independent_samples.items()}
 
     best_two = max(rates["subproc"][2], rates["threaded"][2], independent[2])
     result = {
@@ -168,10 +192,15 @@ def run(quick: bool, profile: bool) -> dict:
         "substeps": substeps,
         "physics_dt": config.physics_dt,
         "env_steps_per_s": env_steps,
-        "env_random_steps_per_s": statistics.median(env_random),
+        "env_random_steps_per_s": steps / wall["random"],
         "raw_steps_per_s": raw_steps,
         "raw_physics_steps_per_s": raw_steps * substeps,
-        "overhead_ratio": raw_steps / env_steps,
+        "overhead_ratio": wall["zero"] / wall["raw"],
+        # CPU time of this process: what the env costs, whatever the other load does
+        "overhead_ratio_cpu": cpu["zero"] / cpu["raw"],
+        "env_python_us_per_step_cpu": 1e6 * (cpu["zero"] - cpu["raw"]) / steps,
+        "env_steps_per_cpu_s": steps / cpu["zero"],
+        "seconds_per_1M_two_idle_cores": 1e6 / (2 * steps / cpu["zero"]),
         "subproc_1_steps_per_s": rates["subproc"][1],
         "subproc_2_steps_per_s": rates["subproc"][2],
         "parallel_speedup": rates["subproc"][2] / rates["subproc"][1],
@@ -204,13 +233,16 @@ def main() -> None:
         ("one env, random actions", f"{result['env_random_steps_per_s']:.0f} steps/s"),
         ("raw mj_step loop", (f"{result['raw_steps_per_s']:.0f} steps/s "
                               f"({result['raw_physics_steps_per_s']:.0f} physics steps/s)")),
-        ("overhead env/raw (target <= 1.15)", f"{result['overhead_ratio']:.3f}"),
+        ("overhead env/raw (target <= 1.15)", (f"{result['overhead_ratio']:.3f} wall, "
+                                                f"{result['overhead_ratio_cpu']:.3f} CPU time")),
+        ("env Python per step (CPU)", f"{result['env_python_us_per_step_cpu']:.0f} us"),
         ("SubprocVecEnv 2 vs 1 (target >= 1.7)", f"{result['parallel_speedup']:.2f}x"),
         ("ThreadedVecEnv 2 vs 1", f"{result['threaded_speedup']:.2f}x"),
         ("threaded 2 / subproc 2", f"{result['threaded_vs_subproc_2']:.2f}"),
         ("2 independent processes vs 1", f"{result['independent_2_procs_speedup']:.2f}x"),
         ("s per 1M steps, best 2-worker (target <= 1000)", f"{result['seconds_per_1M']:.0f} s"),
         ("s per 1M steps, one env", f"{result['seconds_per_1M_one_env']:.0f} s"),
+        ("s per 1M steps, 2 idle cores (CPU-time bound)", f"{result['seconds_per_1M_two_idle_cores']:.0f} s"),
         ("load average (1 min)", f"{result['load_average_1min']:.2f} on {result['machine_cpus']} CPUs"),
     ]
     width = max(len(r[0]) for r in rows)

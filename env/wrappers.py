@@ -837,6 +837,16 @@ class KeyboardController(gym.ActionWrapper):
     "rgb_array" and ``show=True``. Esc or closing the window sets ``quit_requested``.
     Keys are tracked from KEYDOWN/KEYUP events, so it also works with
     ``SDL_VIDEODRIVER=dummy`` (tests post events).
+
+    Default keys: arrows drive and steer, w/s boom, e/d dipper, r/f telescope, t/g shovel,
+    q/a cabin, y/h front and u/j rear stabilizers; Esc quits.
+
+    Example::
+
+        env = KeyboardController(ArterEnv(render_mode="rgb_array"))
+        env.reset()
+        while not env.quit_requested:
+            env.step(np.zeros(env.action_space.shape))
     """
 
     def __init__(
