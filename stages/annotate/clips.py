@@ -1,9 +1,11 @@
 """Cutting a demonstration's MP4 per segment node with moviepy 2.x: clips, keyframes, frames.
 
-A node's time range comes from the segment tree; the recorded video may be a frame or two
-shorter than the log (the last control step is not always rendered), so every range is
-clamped to the video. One :class:`DemoVideo` keeps the file open while all of a demo's
-nodes are cut.
+A node's time range is in simulated seconds; the record stage renders its video sped up
+(``speedup`` simulated seconds per video second, 2 by default), so times are mapped onto
+the video first: frame k shows state s_(k*stride), so the video spans the episode's
+simulated time over its frame count. The video may also end a frame early (the last state
+is not always rendered), so every range is clamped to it. One :class:`DemoVideo` keeps
+the file open while all of a demo's nodes are cut.
 """
 
 from __future__ import annotations
@@ -63,7 +65,8 @@ def sample_times(window: ClipWindow, fps: float, max_frames: int) -> list[float]
 class DemoVideo:
     """An open demonstration video (``with DemoVideo(path) as video: ...``)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, sim_seconds: float | None = None) -> None:
+        """Open ``path``; ``sim_seconds``, the simulated time the video shows, sets the speedup."""
         from moviepy import VideoFileClip  # moviepy imports imageio-ffmpeg: only when used
 
         if not Path(path).is_file():
@@ -76,6 +79,10 @@ class DemoVideo:
         self.duration = float(self._clip.duration)
         self.fps = float(self._clip.fps)
         self.size = tuple(self._clip.size)  # (width, height)
+        frames = int(getattr(self._clip.reader, "n_frames", 0) or round(self.duration * self.fps))
+        self.speedup = 1.0
+        if sim_seconds and frames > 1:
+            self.speedup = sim_seconds / ((frames - 1) / self.fps)
 
     def __enter__(self) -> "DemoVideo":
         return self
@@ -87,7 +94,8 @@ class DemoVideo:
         self._clip.close()
 
     def window(self, t_start: float, t_end: float) -> ClipWindow:
-        return clamp_window(t_start, t_end, self.duration, self.fps)
+        """The video window (video seconds) showing simulated times [t_start, t_end)."""
+        return clamp_window(t_start / self.speedup, t_end / self.speedup, self.duration, self.fps)
 
     def frame(self, t: float) -> np.ndarray:
         """The RGB frame (H, W, 3, uint8) shown at time t."""

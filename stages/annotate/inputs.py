@@ -24,6 +24,7 @@ class DemoJob:
     demo_id: str
     csv: str
     video: str | None
+    sim_seconds: float  # simulated time of the episode (steps x control_dt): the video's span
     tree: dict[str, Any]  # the predicted segment tree (SegmentNode dump)
     out_dir: str  # <stage_dir>/<demo_id>: clips and keyframes
     manifest_dir: str  # artifact paths are stored relative to it
@@ -58,6 +59,7 @@ def demo_jobs(ctx: StageContext, config: BaseModel) -> tuple[list[DemoJob], dict
             demo_id=demo_id,
             csv=str(ctx.abs(demo.csv)),
             video=str(ctx.abs(demo.video)) if demo.video else None,
+            sim_seconds=demo.steps * demo.control_dt,
             tree=tree.model_dump(),
             out_dir=str(ctx.stage_dir / demo_id),
             manifest_dir=str(ctx.manifest_dir),

@@ -48,7 +48,7 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
     want_clips = config.clips.enabled and job.video is not None
     annotations: dict[str, dict[str, Any]] = {}
     clip_seconds = 0.0
-    with DemoVideo(job.video) if want_clips else nullcontext() as video:
+    with DemoVideo(job.video, job.sim_seconds) if want_clips else nullcontext() as video:
         for node in tree.walk():
             annotation = kinematic_annotation(log, node, limits, config.thresholds,
                                               job.obstacle_depth)

@@ -42,7 +42,8 @@ def resolve_resource(path: str, manifest_dir: str | Path) -> Path:
 def node_clip(job: DemoJob, video: DemoVideo, node: SegmentNode, clips: dict[str, Any]) -> dict:
     """Cut a node's clip and keyframe when the config asks; their paths for the annotation."""
     window = video.window(node.t_start, node.t_end)
-    out = {"clip_window_s": [round(window.t_start, 3), round(window.t_end, 3)]}
+    out = {"clip_window_s": [round(window.t_start, 3), round(window.t_end, 3)],
+           "video_speedup": round(video.speedup, 4)}
     if not clips["enabled"] or (clips["max_depth"] is not None and node.depth > clips["max_depth"]):
         return out
     mp4 = Path(job.out_dir) / f"node_{node.id}.mp4"

@@ -95,7 +95,7 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
     annotations: dict[str, dict[str, Any]] = {}
     clip_seconds = 0.0
     setup_seconds = time.perf_counter() - started
-    with DemoVideo(Path(job.video)) as video:
+    with DemoVideo(Path(job.video), job.sim_seconds) as video:
         for node in tree.walk():
             node_started = time.perf_counter()
             window = video.window(node.t_start, node.t_end)

@@ -1,8 +1,8 @@
 """A demonstration of the scripted stepping expert as the annotate stage reads it.
 
-Until the record stage's own output is used here, this logs what it logs: one row per
-control step (the state before the step's action, then the final state), the raw named
-features and the action columns, plus the expert's ground-truth tree.
+This logs what the record stage logs (stages/record/recording.py): row t holds the raw
+named features of state s_t and the action a_t applied from it, t = 0..T-1, plus the
+expert's ground-truth tree; no video (the kinematic backend reads only the log).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ def expert_demo(seed: int = 0, config: EnvConfig | None = None,
             rows.append(env.raw_features())
 
         result = SteppingExpert(env, rng=np.random.default_rng(seed), **expert_kwargs).run(on_step)
-        log = pd.DataFrame(np.array(rows), columns=env.feature_names)
-        acts = np.vstack(actions + [np.zeros_like(actions[0])])
+        log = pd.DataFrame(np.array(rows[:-1]), columns=env.feature_names)
+        acts = np.vstack(actions)
         for i, name in enumerate(env.action_names):
             log[name] = acts[:, i]
         log.insert(0, "time", np.arange(len(log)) * env.config.control_dt)

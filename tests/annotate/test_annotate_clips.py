@@ -52,3 +52,15 @@ def test_cut_writes_clip_of_the_window_and_its_middle_frame(tmp_path) -> None:
 def test_missing_video_is_a_one_line_error(tmp_path) -> None:
     with pytest.raises(StageError, match="video not found"):
         DemoVideo(tmp_path / "nope.mp4")
+
+
+def test_sped_up_video_maps_simulated_time(tmp_path) -> None:
+    # The record stage's default: one frame per 0.2 s control step played at 10 fps (x2).
+    steps = 60
+    video_path = write_video(tmp_path / "fast.mp4", steps + 1, fps=10.0)
+    with DemoVideo(video_path, sim_seconds=steps * 0.2) as video:
+        assert video.speedup == pytest.approx(2.0, rel=1e-3)
+        window = video.window(4.0, 8.0)  # simulated seconds: steps 20..40
+        assert (window.t_start, window.t_end) == pytest.approx((2.0, 4.0), abs=1e-6)
+        frame = video.frame(window.middle)  # step 30 of 60
+    assert abs(float(frame[:, -8:, 1].mean()) - 255 * 30 / 60) < 12
