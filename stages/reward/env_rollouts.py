@@ -8,6 +8,7 @@ the CSV log's columns) of every state visited.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +17,11 @@ from env.config import EnvConfig
 from stages.base import StageError
 
 STATES_KEY = "states"
+ENV_CONFIG_KEY = "env_config"  # JSON of the EnvConfig the demo ran in (per-demo obstacle height)
 
 
-def load_states(npz_path: str | Path | None) -> np.ndarray:
+def load_states(npz_path: str | Path | None) -> tuple[np.ndarray, dict | None]:
+    """The demo's MuJoCo states and, when the recorder stored it, the env config it ran in."""
     if npz_path is None:
         raise StageError("demo has no NPZ of MuJoCo states: cannot run the validation baselines "
                          "(set validation.use_env: false to skip them)")
@@ -28,14 +31,18 @@ def load_states(npz_path: str | Path | None) -> np.ndarray:
     with np.load(path, allow_pickle=False) as data:
         if STATES_KEY not in data.files:
             raise StageError(f"{path.name} has no {STATES_KEY!r} array (has: {', '.join(data.files)})")
-        return np.asarray(data[STATES_KEY], dtype=np.float64)
+        states = np.asarray(data[STATES_KEY], dtype=np.float64)
+        env_config = json.loads(str(data[ENV_CONFIG_KEY])) if ENV_CONFIG_KEY in data.files else None
+    return states, env_config
 
 
 class EnvRollouts:
     """A :class:`stages.reward.validation.RolloutSource` over one ArterEnv and one demo."""
 
     def __init__(self, env_config: EnvConfig, states: np.ndarray) -> None:
-        from env import ArterEnv
+        # the submodule, not `from env import`: under pytest tests/env/ can shadow the env
+        # package as a namespace package, and the submodule import works either way
+        from env.arter_env import ArterEnv
 
         self.env = ArterEnv(config=env_config)
         self.states = states
@@ -43,7 +50,12 @@ class EnvRollouts:
 
     @classmethod
     def from_npz(cls, env_config: EnvConfig, npz_path: str | Path | None) -> "EnvRollouts":
-        return cls(env_config, load_states(npz_path))
+        """Rollouts in the demo's own scene: its stored env config wins over the manifest's
+        (the record stage varies the obstacle height per demo)."""
+        states, recorded = load_states(npz_path)
+        if recorded is not None:
+            env_config = EnvConfig.model_validate(recorded)
+        return cls(env_config, states)
 
     def rollout(self, start: int, actions: np.ndarray) -> np.ndarray:
         if not 0 <= start < len(self.states):
