@@ -7,6 +7,10 @@ observations through pipes. ``benchmarks/env_throughput.py`` measures which kind
 
 The env configuration crosses process boundaries as a plain dict (``EnvConfig.model_dump``)
 so SubprocVecEnv's workers rebuild the env from data, never from a live object.
+
+``make_rsl_rl_vec_env`` adapts any of these to RSL-RL's ``VecEnv`` (torch tensors, a
+TensorDict of observation groups), the report's RslRlWrapper; it needs the optional
+``rsl-rl-lib`` package (``pip install -e .[rsl]``).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from env.config import EnvConfig
 
-__all__ = ["ArterEnvFactory", "ThreadedVecEnv", "make_vec_env"]
+__all__ = ["ArterEnvFactory", "ThreadedVecEnv", "make_rsl_rl_vec_env", "make_vec_env"]
 
 VecEnvKind = Literal["subproc", "dummy", "threaded"]
 
@@ -164,3 +168,86 @@ class ThreadedVecEnv(DummyVecEnv):
     def close(self) -> None:
         self._pool.shutdown(wait=True)
         super().close()
+
+
+_RSL_RL_CLASS: type | None = None
+
+
+def _rsl_rl_class() -> type:
+    """The adapter class, defined on first use so that rsl_rl stays an optional import."""
+    global _RSL_RL_CLASS
+    if _RSL_RL_CLASS is not None:
+        return _RSL_RL_CLASS
+    try:
+        import torch
+        from rsl_rl.env import VecEnv as RslRlVecEnvBase
+        from tensordict import TensorDict
+    except ImportError as exc:  # pragma: no cover - depends on the optional extra
+        raise ImportError("make_rsl_rl_vec_env needs rsl-rl-lib: pip install -e .[rsl]") from exc
+
+    class ArterRslRlVecEnv(RslRlVecEnvBase):
+        """An SB3 VecEnv of ArterEnvs seen through RSL-RL's VecEnv interface.
+
+        Observations are the TensorDict group "policy" (RSL-RL's default for actor and
+        critic); ``extras["time_outs"]`` marks time-limit ends so PPO bootstraps them, and
+        ``extras["log"]`` carries the mean reward terms under "/reward/<term>".
+        """
+
+        def __init__(self, vec_env: VecEnv, config: Mapping[str, Any], device: str = "cpu"):
+            self.vec_env = vec_env
+            self.num_envs = vec_env.num_envs
+            self.num_actions = int(np.prod(vec_env.action_space.shape))
+            self.max_episode_length = int(config["max_steps"])
+            self.device = device
+            self.cfg = dict(config)
+            self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=device)
+            self._obs = self._wrap(vec_env.reset())
+
+        def _wrap(self, obs: np.ndarray) -> TensorDict:
+            tensor = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+            return TensorDict({"policy": tensor}, batch_size=[self.num_envs], device=self.device)
+
+        def get_observations(self) -> TensorDict:
+            return self._obs
+
+        def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+            numpy_actions = actions.detach().to("cpu", torch.float32).numpy()
+            obs, rewards, dones, infos = self.vec_env.step(numpy_actions)
+            self._obs = self._wrap(obs)
+            self.episode_length_buf += 1
+            done_t = torch.as_tensor(dones, device=self.device)
+            self.episode_length_buf[done_t] = 0
+            time_outs = torch.as_tensor([bool(i.get("TimeLimit.truncated", False)) for i in infos],
+                                        device=self.device)
+            terms: dict[str, list[float]] = {}
+            for info in infos:
+                for key, value in info.get("reward_terms", {}).items():
+                    terms.setdefault(key, []).append(float(value))
+            extras = {"time_outs": time_outs,
+                      "log": {f"/reward/{k}": float(np.mean(v)) for k, v in terms.items()}}
+            return (self._obs, torch.as_tensor(rewards, dtype=torch.float32, device=self.device),
+                    done_t.to(torch.long), extras)
+
+        def close(self) -> None:
+            self.vec_env.close()
+
+    _RSL_RL_CLASS = ArterRslRlVecEnv
+    return _RSL_RL_CLASS
+
+
+def make_rsl_rl_vec_env(
+    config: EnvConfig | Mapping[str, Any] | None = None,
+    n_envs: int = 2,
+    kind: VecEnvKind = "threaded",
+    seed: int | None = 0,
+    device: str = "cpu",
+    **vec_kwargs: Any,
+):
+    """``n_envs`` ArterEnvs as an RSL-RL ``VecEnv`` (for ``rsl_rl.runners.OnPolicyRunner``).
+
+    :param kind: the SB3 VecEnv underneath (see ``make_vec_env``).
+    :param device: torch device of the tensors handed to RSL-RL.
+    """
+    config_dict = _config_dict(config)
+    vec = make_vec_env(config_dict, n_envs=n_envs, kind=kind, seed=seed, **vec_kwargs)
+    return _rsl_rl_class()(vec, config_dict, device=device)
