@@ -49,13 +49,13 @@ FUNCTIONS: dict[str, tuple[Callable[..., Array], int, int]] = {
     "max": (lambda *a: _fold(np.maximum, a), 2, 8),
 }
 
-#: Reducers over a named group (one row value per frame).
+#: Reducers over a named group; ``block`` is ``[group size, n frames]``.
 REDUCERS: dict[str, Callable[[Array], Array]] = {
-    "sum": lambda block: block.sum(axis=1),
-    "mean": lambda block: block.mean(axis=1),
-    "min": lambda block: block.min(axis=1),
-    "max": lambda block: block.max(axis=1),
-    "norm": lambda block: np.sqrt(np.square(block).sum(axis=1)),
+    "sum": lambda block: block.sum(axis=0),
+    "mean": lambda block: block.mean(axis=0),
+    "min": lambda block: block.min(axis=0),
+    "max": lambda block: block.max(axis=0),
+    "norm": lambda block: np.sqrt(np.square(block).sum(axis=0)),
 }
 
 NAMED_CONSTANTS: dict[str, float] = {"pi": math.pi}
@@ -136,6 +136,8 @@ class CompiledExpression:
     terms: int  # additive terms at the top level (a + b - c has 3)
     operations: int  # operators, calls and reducers evaluated per frame batch
     _evaluate: Evaluator = field(repr=False)
+    _columns: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=np.intp))
+    _needs_prev: bool = field(repr=False, default=False)
 
     def __call__(self, frames: Array, prev: Array | None = None) -> Array | float:
         frames = np.asarray(frames)
@@ -149,10 +151,23 @@ class CompiledExpression:
             prev = np.concatenate([frames[:1], frames[:-1]], axis=0)
         elif np.shape(prev) != frames.shape:
             raise ValueError(f"prev must have the shape of frames {frames.shape}, got {np.shape(prev)}")
+        # The used columns are gathered once into contiguous rows: reading a column of a
+        # row-major [n, 68] batch strides through memory, and each node would do it again.
+        current = _gather_rows(frames, self._columns)
+        previous = _gather_rows(np.asarray(prev), self._columns) if self._needs_prev else current
         with np.errstate(all="ignore"):
-            value = self._evaluate(frames, np.asarray(prev))
+            value = self._evaluate(current, previous)
         out = np.broadcast_to(np.asarray(value, dtype=np.float64), (frames.shape[0],))
         return float(out[0]) if single else np.array(out)
+
+
+def _gather_rows(frames: Array, columns: Array) -> Array:
+    """``frames[:, columns].T`` as a contiguous float64 array, one strided pass per column
+    (much cheaper than numpy's transpose copy of a fancy-indexed block)."""
+    rows = np.empty((len(columns), frames.shape[0]), dtype=np.float64)
+    for row, column in enumerate(columns):
+        rows[row] = frames[:, column]
+    return rows
 
 
 class _Compiler:
@@ -167,6 +182,8 @@ class _Compiler:
         self.group_members = {g: [m for m in ms if m in self.index] for g, ms in groups.items()}
         self.features: set[str] = set()
         self.names: set[str] = set()
+        self.slots: dict[str, int] = {}  # feature -> row of the gathered batch
+        self.needs_prev = False
         self.nodes = 0
         self.operations = 0
 
@@ -210,12 +227,16 @@ class _Compiler:
         base = _strip_prev(name)
         if base not in self.index:
             raise ExpressionError(f"unknown name {name!r}", _col(node))
-        column = self.index[base]
-        self.features.add(base)
+        slot = self._slot(base)
         self.names.add(name)
         if name.startswith(PREV_PREFIX) and name not in self.index:
-            return lambda frames, prev: prev[:, column].astype(np.float64)
-        return lambda frames, prev: frames[:, column].astype(np.float64)
+            self.needs_prev = True
+            return lambda frames, prev: prev[slot]
+        return lambda frames, prev: frames[slot]
+
+    def _slot(self, feature: str) -> int:
+        self.features.add(feature)
+        return self.slots.setdefault(feature, len(self.slots))
 
     # -- operators -------------------------------------------------------------------------
     def _BinOp(self, node: ast.BinOp, depth: int) -> Evaluator:
@@ -347,13 +368,14 @@ class _Compiler:
         if len(members) == 0:
             raise ExpressionError(f"group {group!r} has no features in this env", _col(node))
         reducer = REDUCERS[name]
-        self.features.update(self.group_members[group])
+        rows = np.array([self._slot(m) for m in self.group_members[group]], dtype=np.intp)
         self.names.add((PREV_PREFIX if is_prev else "") + group)
         self.nodes += 1
         self.operations += 1
         if is_prev:
-            return lambda frames, prev: reducer(prev[:, members].astype(np.float64))
-        return lambda frames, prev: reducer(frames[:, members].astype(np.float64))
+            self.needs_prev = True
+            return lambda frames, prev: reducer(prev[rows])
+        return lambda frames, prev: reducer(frames[rows])
 
 
 def _strip_prev(name: str) -> str:
@@ -450,6 +472,8 @@ def compile_expression(
         terms=_count_terms(tree.body),
         operations=compiler.operations,
         _evaluate=evaluate,
+        _columns=np.array([compiler.index[f] for f in compiler.slots], dtype=np.intp),
+        _needs_prev=compiler.needs_prev,
     )
 
 
