@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from env._gl import use_headless_gl_by_default
+from env._gl import ensure_headless_renderer, use_headless_gl_by_default
 
 use_headless_gl_by_default()
 
@@ -65,6 +65,7 @@ class ArterEnv(gym.Env):
     def __init__(
         self, config: EnvConfig | dict | None = None, render_mode: str | None = None,
         render_width: int = 640, render_height: int = 480, camera: str = "track",
+        render_shadows: bool = True,
     ) -> None:
         if isinstance(config, dict):
             config = EnvConfig.model_validate(config)
@@ -73,6 +74,8 @@ class ArterEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self.render_width, self.render_height, self.camera = render_width, render_height, camera
+        # shadows and reflections cost about 60 % of a software-rendered frame
+        self.render_shadows = render_shadows
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.control_dt)}
 
         self.model = mujoco.MjModel.from_xml_string(scene_xml(self.config))
@@ -412,7 +415,11 @@ class ArterEnv(gym.Env):
     def render_frame(self, camera: str | None = None) -> np.ndarray:
         """An RGB frame (H, W, 3) uint8 from a named camera, whatever the render_mode."""
         if self._renderer is None:
+            ensure_headless_renderer()
             self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
+            flags = self._renderer.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.render_shadows
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self.render_shadows
         self._renderer.update_scene(self.data, camera=camera or self.camera)
         return self._renderer.render()
 
