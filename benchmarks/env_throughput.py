@@ -132,9 +132,9 @@ def run(quick: bool, profile: bool) -> dict:
 
     config = EnvConfig()
     substeps = config.substeps
-    blocks = 5 if quick else 9
-    steps = 50 if quick else 200
-    vec_steps = 40 if quick else 200
+    blocks = 5 if quick else 7
+    steps = 50 if quick else 150
+    vec_steps = 40 if quick else 150
 
     env = _make_env(config)
     env.reset(seed=0)
