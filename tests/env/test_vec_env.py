@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 
 from env.config import EnvConfig
+from env.features import feature_names
 from env.vec_env import ArterEnvFactory, ThreadedVecEnv, make_vec_env
 from env.wrappers import DiscretizeAction
 
 CONFIG = EnvConfig(max_steps=6)
+N_FEATURES = len(feature_names(CONFIG))
 
 
 def _random_actions(n_envs: int, n_act: int, steps: int) -> np.ndarray:
@@ -50,9 +52,9 @@ def test_subproc_threaded_and_dummy_give_the_same_rollout():
     results = {kind: _rollout(make_vec_env(CONFIG, n_envs=2, kind=kind, seed=0), actions)
                for kind in ("dummy", "subproc", "threaded")}
     obs, rewards, dones, infos = results["dummy"]
-    assert obs.shape == (9, 2, 68)
+    assert obs.shape == (9, 2, N_FEATURES)
     assert dones[5].all() and not dones[:5].any()  # auto-reset at the time limit
-    assert infos[5][0]["TimeLimit.truncated"] and infos[5][0]["terminal_observation"].shape == (68,)
+    assert infos[5][0]["TimeLimit.truncated"] and infos[5][0]["terminal_observation"].shape == (N_FEATURES,)
     for kind in ("subproc", "threaded"):
         o, r, d, i = results[kind]
         np.testing.assert_array_equal(o, obs, err_msg=kind)

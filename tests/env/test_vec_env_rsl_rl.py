@@ -9,6 +9,7 @@ pytest.importorskip("rsl_rl")
 torch = pytest.importorskip("torch")
 
 from env.config import EnvConfig
+from env.features import feature_names
 from env.vec_env import make_rsl_rl_vec_env
 
 CONFIG = EnvConfig(max_steps=5)
@@ -17,9 +18,10 @@ CONFIG = EnvConfig(max_steps=5)
 def test_step_speaks_rsl_rl_tensors_and_time_outs():
     env = make_rsl_rl_vec_env(CONFIG, n_envs=2, kind="dummy", seed=0)
     obs = env.get_observations()
-    assert obs["policy"].shape == (2, 68) and obs["policy"].dtype == torch.float32
-    assert env.num_actions == 23 and env.max_episode_length == 5
-    actions = torch.zeros(2, 23)
+    n_act = len(CONFIG.controlled_joints)
+    assert obs["policy"].shape == (2, len(feature_names(CONFIG))) and obs["policy"].dtype == torch.float32
+    assert env.num_actions == n_act and env.max_episode_length == 5
+    actions = torch.zeros(2, n_act)
     for step in range(1, 6):
         obs, rewards, dones, extras = env.step(actions)
         assert rewards.shape == (2,) and torch.isfinite(rewards).all()
