@@ -862,7 +862,12 @@ class KeyboardController(gym.ActionWrapper):
         import pygame
 
         self._pygame = pygame
-        pygame.display.init()  # key names and the event queue need it
+        try:
+            pygame.display.init()  # key names and the event queue need it
+        except pygame.error as exc:
+            raise RuntimeError(
+                f"KeyboardController: no display for pygame ({exc}); headless, set SDL_VIDEODRIVER=dummy"
+            ) from exc
         joints = _controlled_joints(env)
         self.keymap: dict[int, tuple[np.ndarray, float]] = {}
         for key_name, (target, direction) in (keymap or DEFAULT_KEYMAP).items():
