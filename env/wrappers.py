@@ -83,6 +83,9 @@ class DiscretizeAction(gym.ActionWrapper):
     choice ``- 1``; the last entry 0 leaves the wheels to their own entries, 1..3 sets all
     wheels to -1, 0, +1.
 
+    ``joints`` names the action's joints in order when the innermost env has no ``config``
+    (default: ``env.unwrapped.config.controlled_joints``).
+
     Example::
 
         env = DiscretizeAction(ArterEnv())
@@ -96,6 +99,7 @@ class DiscretizeAction(gym.ActionWrapper):
         mode: Literal["discrete", "multi"] = "discrete",
         hold: bool = False,
         magnitude: float = 1.0,
+        joints: Sequence[str] | None = None,
     ):
         super().__init__(env)
         if mode not in ("discrete", "multi"):
@@ -104,7 +108,7 @@ class DiscretizeAction(gym.ActionWrapper):
             raise ValueError(f"DiscretizeAction: magnitude must lie in (0, 1], got {magnitude}")
         if not isinstance(env.action_space, gym.spaces.Box):
             raise ValueError("DiscretizeAction: the wrapped env needs a Box action space")  # noqa: TRY004
-        self.joints = _controlled_joints(env)
+        self.joints = list(joints) if joints is not None else _controlled_joints(env)
         self.n_joints = len(self.joints)
         if env.action_space.shape != (self.n_joints,):
             raise ValueError(

@@ -93,3 +93,18 @@ def test_bad_actions_and_settings_are_refused(base_env):
         DiscretizeAction(base_env, mode="binary")
     with pytest.raises(ValueError, match="magnitude"):
         DiscretizeAction(base_env, magnitude=2.0)
+
+
+def test_explicit_joint_list_for_envs_without_an_arter_config():
+    import gymnasium as gym
+
+    class TwoJointEnv(gym.Env):
+        action_space = gym.spaces.Box(-1, 1, (2,))
+        observation_space = gym.spaces.Box(-1, 1, (1,))
+
+    env = DiscretizeAction(TwoJointEnv(), joints=["boom", "front_left_wheel"])
+    assert env.action_space.n == 9
+    assert env.action(env.action_index("wheels", -1)).tolist() == [0.0, -1.0]
+    assert env.action(env.action_index("boom", 1)).tolist() == [1.0, 0.0]
+    with pytest.raises(ValueError, match="does not match"):
+        DiscretizeAction(TwoJointEnv(), joints=["boom"])
