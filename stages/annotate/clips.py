@@ -10,9 +10,11 @@ the file open while all of a demo's nodes are cut.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
+from typing import Self
 
 import numpy as np
 from PIL import Image
@@ -34,6 +36,15 @@ class ClipWindow:
     @property
     def middle(self) -> float:
         return 0.5 * (self.t_start + self.t_end)
+
+
+@dataclass(frozen=True)
+class ClipRequest:
+    """One clip to cut: the window, the MP4 to write and the PNG of its middle frame."""
+
+    window: ClipWindow
+    mp4: Path
+    png: Path
 
 
 def clamp_window(t_start: float, t_end: float, duration: float, fps: float) -> ClipWindow:
@@ -73,21 +84,23 @@ class DemoVideo:
             raise StageError(f"video not found: {path}")
         try:
             self._clip = VideoFileClip(str(path), audio=False)
-        except (OSError, KeyError, IOError) as exc:
+        except (OSError, KeyError) as exc:
             raise StageError(f"cannot read video {path}: {exc}") from None
         self.path = Path(path)
         self.duration = float(self._clip.duration)
         self.fps = float(self._clip.fps)
         self.size = tuple(self._clip.size)  # (width, height)
         frames = int(getattr(self._clip.reader, "n_frames", 0) or round(self.duration * self.fps))
+        self.n_frames = max(1, min(frames, math.floor(self.duration * self.fps + 1e-6)))
         self.speedup = 1.0
         if sim_seconds and frames > 1:
             self.speedup = sim_seconds / ((frames - 1) / self.fps)
 
-    def __enter__(self) -> "DemoVideo":
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         self.close()
 
     def close(self) -> None:
@@ -102,15 +115,52 @@ class DemoVideo:
         return np.asarray(self._clip.get_frame(min(max(t, 0.0), self.duration - 1.0 / self.fps)),
                           dtype=np.uint8)
 
-    def cut(self, window: ClipWindow, mp4_path: Path, png_path: Path,
-            codec: str = "libx264", preset: str = "ultrafast") -> None:
-        """Write the window as an MP4 and its middle frame as a PNG."""
-        mp4_path.parent.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(self.frame(window.middle)).save(png_path)
-        # The subclip shares the file reader with the whole clip: closing it would close both.
-        sub = self._clip.subclipped(window.t_start, window.t_end)
-        sub.write_videofile(str(mp4_path), fps=self.fps, codec=codec, preset=preset,
-                            audio=False, logger=None)
+    def frame_span(self, window: ClipWindow) -> range:
+        """Indices of the frames shown during the window (at least one)."""
+        first = min(max(math.ceil(window.t_start * self.fps - 1e-6), 0), self.n_frames - 1)
+        stop = min(max(math.ceil(window.t_end * self.fps - 1e-6), first + 1), self.n_frames)
+        return range(first, stop)
+
+    def cut_all(self, requests: list[ClipRequest], codec: str = "libx264",
+                preset: str = "ultrafast") -> None:
+        """Write every requested window as an MP4 and its middle frame as a PNG.
+
+        One sequential decode feeds all clips: nested segments overlap, so cutting them one
+        by one would decode the video once per tree level and spawn a decoder per node.
+        At most one writer per tree level is open at a time.
+        """
+        from moviepy.video.io.ffmpeg_writer import FFMPEG_VideoWriter
+
+        spans = {id(r): self.frame_span(r.window) for r in requests}
+        opening: dict[int, list[ClipRequest]] = {}
+        for request in requests:
+            opening.setdefault(spans[id(request)].start, []).append(request)
+        open_writers: dict[int, tuple[ClipRequest, FFMPEG_VideoWriter]] = {}
+        last_frame = None
+        try:
+            for index, frame in enumerate(self._clip.iter_frames(fps=self.fps, dtype="uint8")):
+                if index >= self.n_frames:
+                    break
+                last_frame = frame
+                for request in opening.get(index, []):
+                    request.mp4.parent.mkdir(parents=True, exist_ok=True)
+                    writer = FFMPEG_VideoWriter(str(request.mp4), self.size, self.fps, codec=codec,
+                                                preset=preset)
+                    open_writers[id(request)] = (request, writer)
+                for key, (request, writer) in list(open_writers.items()):
+                    writer.write_frame(frame)
+                    span = spans[key]
+                    if index == span.start + len(span) // 2:
+                        Image.fromarray(frame).save(request.png)
+                    if index == span.stop - 1:
+                        writer.close()
+                        del open_writers[key]
+        finally:
+            # The stream can end a frame short of its stated length: close what is open.
+            for request, writer in open_writers.values():
+                writer.close()
+                if not request.png.is_file() and last_frame is not None:
+                    Image.fromarray(last_frame).save(request.png)
 
     def sample(self, window: ClipWindow, fps: float, max_frames: int,
                width: int | None = None) -> list[Image.Image]:

@@ -59,7 +59,7 @@ class Thresholds(BaseModel):
 
     @field_validator("wheel_lifted")
     @classmethod
-    def _lift_above_contact(cls, value: float, info) -> float:  # noqa: ANN001 (pydantic info)
+    def _lift_above_contact(cls, value: float, info) -> float:
         contact = info.data.get("wheel_contact", 0.0)
         if value <= contact:
             raise ValueError(f"wheel_lifted ({value}) must exceed wheel_contact ({contact})")

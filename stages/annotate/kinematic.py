@@ -8,7 +8,6 @@ to the obstacle and shovel contact, as a structured record plus one or two sente
 from __future__ import annotations
 
 import time
-from contextlib import nullcontext
 from typing import Any
 
 from stages.annotate.clips import DemoVideo
@@ -17,12 +16,12 @@ from stages.annotate.inputs import DemoJob, load_log
 from stages.annotate.kinematics import JointLimit, describe_rows, segment_rows
 from stages.annotate.robot_description import read_joint_limits
 from stages.annotate.sentences import describe
-from stages.annotate.stage import DemoAnnotations, node_clip, resolve_resource, run_stage
+from stages.annotate.stage import DemoAnnotations, demo_clips, resolve_resource, run_stage
 from stages.base import StageContext, StageOutput
 from stages.types import SegmentNode
 
 
-def kinematic_annotation(log, node: SegmentNode, limits: dict[str, JointLimit],  # noqa: ANN001
+def kinematic_annotation(log, node: SegmentNode, limits: dict[str, JointLimit],
                          thresholds: Thresholds, obstacle_depth: float) -> dict[str, Any]:
     """The kinematic annotation of one node of a demo whose log is ``log``."""
     record = describe_rows(segment_rows(log, node.start, node.end), limits, thresholds,
@@ -48,15 +47,15 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
     want_clips = config.clips.enabled and job.video is not None
     annotations: dict[str, dict[str, Any]] = {}
     clip_seconds = 0.0
-    with DemoVideo(job.video, job.sim_seconds) if want_clips else nullcontext() as video:
-        for node in tree.walk():
-            annotation = kinematic_annotation(log, node, limits, config.thresholds,
-                                              job.obstacle_depth)
-            if video is not None:
-                t = time.perf_counter()
-                annotation.update(node_clip(job, video, node, clips))
-                clip_seconds += time.perf_counter() - t
-            annotations[node.id] = annotation
+    for node in tree.walk():
+        annotations[node.id] = kinematic_annotation(log, node, limits, config.thresholds,
+                                                    job.obstacle_depth)
+    if want_clips:
+        clip_started = time.perf_counter()
+        with DemoVideo(job.video, job.sim_seconds) as video:
+            for node_id, info in demo_clips(job, video, list(tree.walk()), clips).items():
+                annotations[node_id].update(info)
+        clip_seconds = time.perf_counter() - clip_started
     return DemoAnnotations(demo_id=job.demo_id, annotations=annotations,
                            seconds=time.perf_counter() - started, setup_seconds=setup_seconds,
                            clip_seconds=clip_seconds)

@@ -41,11 +41,11 @@ def _num(value: float) -> str:
     return "0" if text in ("-0", "0") else text
 
 
-def _vec(values) -> str:  # noqa: ANN001 (numpy row)
+def _vec(values) -> str:
     return " ".join(_num(float(v)) for v in values)
 
 
-def _actuator_figures(model, joint_id: int) -> tuple[float | None, float | None]:  # noqa: ANN001
+def _actuator_figures(model, joint_id: int) -> tuple[float | None, float | None]:
     """(speed limit, force limit) of the actuators driving a joint, where the model says.
 
     Velocity-type actuators (bias on qvel only) and integrated-velocity ones (integrator
@@ -83,7 +83,7 @@ def generate(mjcf: Path, source_label: str | None = None) -> str:
         raise StageError(f"MJCF {mjcf} has no free joint: which body is the robot?")
     base = int(model.jnt_bodyid[free[0]])
 
-    def name_of(kind, idx: int) -> str:  # noqa: ANN001
+    def name_of(kind, idx: int) -> str:
         return mujoco.mj_id2name(model, kind, idx) or f"body{idx}"
 
     bodies = [base]
@@ -147,11 +147,9 @@ def read_joint_limits(path: Path) -> dict[str, JointLimit]:
     for joint in root.iter("joint"):
         element = joint.find("limit")
         attrs = element.attrib if element is not None else {}
-
-        def get(key: str) -> float | None:
-            return float(attrs[key]) if key in attrs else None
-
-        limits[joint.get("name", "")] = JointLimit(get("lower"), get("upper"), get("velocity"))
+        lower, upper, velocity = (float(attrs[k]) if k in attrs else None
+                                  for k in ("lower", "upper", "velocity"))
+        limits[joint.get("name", "")] = JointLimit(lower, upper, velocity)
     return limits
 
 

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, TypedDict
+from typing import Any, TypedDict
 
-from stages.annotate.clips import DemoVideo
+from stages.annotate.clips import ClipRequest, DemoVideo
 from stages.annotate.inputs import DemoJob, demo_jobs
 from stages.annotate.metrics import compare_leaves, summarize
 from stages.base import StageContext, StageError, StageOutput
@@ -39,17 +40,23 @@ def resolve_resource(path: str, manifest_dir: str | Path) -> Path:
     return beside if beside.exists() else REPO_ROOT / candidate
 
 
-def node_clip(job: DemoJob, video: DemoVideo, node: SegmentNode, clips: dict[str, Any]) -> dict:
-    """Cut a node's clip and keyframe when the config asks; their paths for the annotation."""
-    window = video.window(node.t_start, node.t_end)
-    out = {"clip_window_s": [round(window.t_start, 3), round(window.t_end, 3)],
-           "video_speedup": round(video.speedup, 4)}
-    if not clips["enabled"] or (clips["max_depth"] is not None and node.depth > clips["max_depth"]):
-        return out
-    mp4 = Path(job.out_dir) / f"node_{node.id}.mp4"
-    png = Path(job.out_dir) / f"node_{node.id}.png"
-    video.cut(window, mp4, png, codec=clips["codec"], preset=clips["preset"])
-    out.update(clip=job.rel(mp4), keyframe=job.rel(png))
+def demo_clips(job: DemoJob, video: DemoVideo, nodes: list[SegmentNode],
+               clips: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Each node's video window, and its clip and keyframe where the config asks for them."""
+    out: dict[str, dict[str, Any]] = {}
+    requests = []
+    for node in nodes:
+        window = video.window(node.t_start, node.t_end)
+        out[node.id] = {"clip_window_s": [round(window.t_start, 3), round(window.t_end, 3)],
+                        "video_speedup": round(video.speedup, 4)}
+        if not clips["enabled"] or (clips["max_depth"] is not None and node.depth > clips["max_depth"]):
+            continue
+        request = ClipRequest(window, Path(job.out_dir) / f"node_{node.id}.mp4",
+                              Path(job.out_dir) / f"node_{node.id}.png")
+        requests.append(request)
+        out[node.id].update(clip=job.rel(request.mp4), keyframe=job.rel(request.png))
+    if requests:
+        video.cut_all(requests, codec=clips["codec"], preset=clips["preset"])
     return out
 
 

@@ -18,9 +18,15 @@ from stages.annotate.clips import DemoVideo
 from stages.annotate.config import TransformersAnnotateConfig
 from stages.annotate.inputs import DemoJob, load_log
 from stages.annotate.kinematic import kinematic_annotation
-from stages.annotate.prompting import build_prompt, load_template, parts_named, prompt_hash, read_text
+from stages.annotate.prompting import (
+    build_prompt,
+    load_template,
+    parts_named,
+    prompt_hash,
+    read_text,
+)
 from stages.annotate.robot_description import read_joint_limits
-from stages.annotate.stage import DemoAnnotations, node_clip, resolve_resource, run_stage
+from stages.annotate.stage import DemoAnnotations, demo_clips, resolve_resource, run_stage
 from stages.base import StageContext, StageError, StageOutput
 from stages.types import SegmentNode
 
@@ -124,10 +130,11 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
                 "parts": parts_named(text),
                 "seconds": round(time.perf_counter() - node_started, 4),
             }
-            clip_started = time.perf_counter()
-            annotation.update(node_clip(job, video, node, config.clips.model_dump()))
-            clip_seconds += time.perf_counter() - clip_started
             annotations[node.id] = annotation
+        clip_started = time.perf_counter()
+        for node_id, info in demo_clips(job, video, list(tree.walk()), config.clips.model_dump()).items():
+            annotations[node_id].update(info)
+        clip_seconds = time.perf_counter() - clip_started
     return DemoAnnotations(demo_id=job.demo_id, annotations=annotations,
                            seconds=time.perf_counter() - started, setup_seconds=setup_seconds,
                            clip_seconds=clip_seconds)

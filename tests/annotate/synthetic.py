@@ -159,7 +159,7 @@ def prune(node: SegmentNode, depth: int) -> SegmentNode:
     return node.model_copy(update={"children": children})
 
 
-def make_context(tmp_path: Path, config, demos: int = 1, video: bool = True,  # noqa: ANN001
+def make_context(tmp_path: Path, config, demos: int = 1, video: bool = True,
                  tree_from_truth: bool = True, tree_depth: int | None = None,
                  logs: list[tuple[pd.DataFrame, SegmentNode]] | None = None) -> StageContext:
     """A StageContext with results.record (demos) and results.segment (trees).

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from stages.annotate.clips import ClipWindow, DemoVideo, clamp_window, sample_times
+from stages.annotate.clips import ClipRequest, ClipWindow, DemoVideo, clamp_window, sample_times
 from stages.base import StageError
+
 from .synthetic import write_video
 
 
@@ -31,21 +32,26 @@ def test_sample_times_at_fps_then_thinned() -> None:
     assert sample_times(ClipWindow(2.0, 2.2), fps=1.0, max_frames=4) == pytest.approx([2.1])
 
 
-def test_cut_writes_clip_of_the_window_and_its_middle_frame(tmp_path) -> None:
+def test_cut_all_writes_nested_clips_of_their_windows_and_middle_frames(tmp_path) -> None:
     # 50 frames at 5 fps, brightness ramping with the frame index
     video_path = write_video(tmp_path / "demo.mp4", 50, fps=5.0)
     with DemoVideo(video_path) as video:
-        assert video.duration == pytest.approx(10.0, abs=0.21)
-        window = video.window(2.0, 6.0)
-        video.cut(window, tmp_path / "clip.mp4", tmp_path / "key.png")
-        frames = video.sample(window, fps=1.0, max_frames=3, width=32)
-    with DemoVideo(tmp_path / "clip.mp4") as clip:
-        assert clip.duration == pytest.approx(4.0, abs=0.21)
-        first = clip.frame(0.0)
-    # the clip starts at frame 10 of 50: brightness about 255 * 10 / 49
-    assert abs(float(first[:, -8:, 1].mean()) - 255 * 10 / 49) < 12
-    key = np.asarray(Image.open(tmp_path / "key.png"))
-    assert abs(float(key[:, -8:, 1].mean()) - 255 * 20 / 49) < 12  # middle: t = 4 s, frame 20
+        assert video.duration == pytest.approx(10.0, abs=0.21) and video.n_frames == 50
+        windows = {"whole": video.window(0.0, 10.0), "parent": video.window(2.0, 6.0),
+                   "child": video.window(2.0, 3.0), "tail": video.window(9.9, 12.0)}
+        requests = [ClipRequest(w, tmp_path / f"{k}.mp4", tmp_path / f"{k}.png")
+                    for k, w in windows.items()]
+        video.cut_all(requests)
+        frames = video.sample(windows["parent"], fps=1.0, max_frames=3, width=32)
+    expected = {"whole": (10.0, 0, 25), "parent": (4.0, 10, 20), "child": (1.0, 10, 12),
+                "tail": (0.2, 49, 49)}  # (duration, first frame, middle frame)
+    for key, (duration, first_index, middle_index) in expected.items():
+        with DemoVideo(tmp_path / f"{key}.mp4") as clip:
+            assert clip.duration == pytest.approx(duration, abs=0.21), key
+            first = clip.frame(0.0)
+        assert abs(float(first[:, -8:, 1].mean()) - 255 * first_index / 49) < 12, key
+        key_frame = np.asarray(Image.open(tmp_path / f"{key}.png"))
+        assert abs(float(key_frame[:, -8:, 1].mean()) - 255 * middle_index / 49) < 12, key
     assert len(frames) == 3 and frames[0].size == (32, 24)
 
 

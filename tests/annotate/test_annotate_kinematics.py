@@ -32,7 +32,7 @@ def annotate(demo, limits, node_id, thresholds=None):
 
 
 def test_every_leaf_names_exactly_the_parts_the_script_moved(demo, limits) -> None:
-    log, tree = demo
+    _, tree = demo
     for leaf in tree.leaves():
         assert annotate(demo, limits, leaf.id)["parts"] == [
             p for p in ("wheels", "steering", "cabin", "boom", "dipper", "telescope", "shovel",

@@ -7,8 +7,13 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from env.joints import ALL_JOINTS
-from stages.annotate.robot_description import (DESCRIPTION_PATH, default_mjcf, generate, main,
-                                               read_joint_limits)
+from stages.annotate.robot_description import (
+    DESCRIPTION_PATH,
+    default_mjcf,
+    generate,
+    main,
+    read_joint_limits,
+)
 from stages.base import StageError
 
 from .synthetic import write_mjcf
