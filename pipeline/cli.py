@@ -13,7 +13,7 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any, Optional
+from typing import Annotated, Any
 
 import typer
 
@@ -22,6 +22,8 @@ from stages.base import StageError
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
+
+ManifestArg = Annotated[Path, typer.Argument(help="Manifest file.")]
 
 app = typer.Typer(
     name="arter",
@@ -42,7 +44,7 @@ def _echo_err(line: str) -> None:
 
 @app.command()
 def validate(
-    manifests: list[Path] = typer.Argument(..., help="Manifest files to check."),
+    manifests: Annotated[list[Path], typer.Argument(help="Manifest files to check.")],
 ) -> None:
     """Check manifests: exit 0 when all are valid, else 2 with `FILE: json.path: message` lines."""
     from pipeline.store import load_manifest
@@ -63,7 +65,7 @@ def validate(
 
 @app.command()
 def schema(
-    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write to this file."),
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="Write here.")] = None,
 ) -> None:
     """Print the manifest's JSON Schema (manifests/schema.json is this output)."""
     from pipeline.manifest import json_schema
@@ -79,8 +81,8 @@ def schema(
 
 @app.command()
 def status(
-    manifest: Path = typer.Argument(..., help="Manifest file."),
-    as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout."),
+    manifest: ManifestArg,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
 ) -> None:
     """Per stage: not configured, missing, up to date, stale (why), failed (error), running."""
     from pipeline.fingerprint import stage_states
@@ -108,7 +110,7 @@ def status(
 
 
 @app.command()
-def show(manifest: Path = typer.Argument(..., help="Manifest file.")) -> None:
+def show(manifest: ManifestArg) -> None:
     """The manifest as a tree: config summary, stage states and the segment trees."""
     from rich.console import Console
 
@@ -120,9 +122,9 @@ def show(manifest: Path = typer.Argument(..., help="Manifest file.")) -> None:
 
 @app.command()
 def evaluate(
-    manifest: Path = typer.Argument(..., help="Manifest file."),
-    stage: str = typer.Option(..., "--stage", "-s", help="Stage whose metrics to print."),
-    as_json: bool = typer.Option(False, "--json", help="Exactly one JSON object on stdout."),
+    manifest: ManifestArg,
+    stage: Annotated[str, typer.Option("--stage", "-s", help="Stage whose metrics to print.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Exactly one JSON object.")] = False,
 ) -> None:
     """Print a stage's metrics (results.<stage>.metrics)."""
     from pipeline.store import load_manifest
@@ -146,8 +148,9 @@ def evaluate(
 
 
 @app.command("check-reward")
-def check_reward(expression: str = typer.Argument(..., help="A reward or termination expression.")
-                 ) -> None:
+def check_reward(
+    expression: Annotated[str, typer.Argument(help="A reward or termination expression.")],
+) -> None:
     """Check a reward expression: prints `ok` and the features it uses, or why it is refused."""
     try:
         from stages.reward.expression import ExpressionError, check_expression
@@ -163,11 +166,11 @@ def check_reward(expression: str = typer.Argument(..., help="A reward or termina
 
 @app.command()
 def run(
-    manifest: Path = typer.Argument(..., help="Manifest file."),
-    stage: Optional[list[str]] = typer.Option(
-        None, "--stage", "-s", help="Run only this stage (repeatable); default: all configured."),
-    force: bool = typer.Option(False, "--force", "-f", help="Rerun up-to-date stages too."),
-    wait: bool = typer.Option(False, "--wait", help="Wait for another run of this manifest."),
+    manifest: ManifestArg,
+    stage: Annotated[list[str] | None, typer.Option(
+        "--stage", "-s", help="Run only this stage (repeatable); default: all configured.")] = None,
+    force: Annotated[bool, typer.Option("--force", "-f", help="Rerun up-to-date stages.")] = False,
+    wait: Annotated[bool, typer.Option("--wait", help="Wait for another run to end.")] = False,
 ) -> None:
     """Run the stages as Prefect flows; up-to-date stages are skipped unless --force."""
     from pipeline.execute import select_stages
@@ -197,9 +200,13 @@ def _run_flows(manifest: Path, chosen: list[str], force: bool) -> None:
         if server.started:
             typer.echo(f"Prefect server for this run: {server.api_url} "
                        f"(started in {server.startup_s:.1f} s)")
-        from pipeline.flows import pipeline_flow
+        from pipeline.flows import drain_to_api, pipeline_flow
 
-        state = pipeline_flow(str(manifest), stages=chosen, force=force, return_state=True)
+        try:
+            state = pipeline_flow(str(manifest), stages=chosen, force=force, return_state=True)
+        finally:
+            if server.started:
+                drain_to_api()
         if state.is_failed():
             error: Any = state.result(raise_on_failure=False)
             raise Failed(str(error) if isinstance(error, BaseException) else "pipeline failed")
@@ -235,14 +242,14 @@ def main(argv: list[str] | None = None) -> None:
     except BaseException as exc:  # the CLI boundary: everything else is one line too
         if debug:
             raise
-        import click
-
-        if isinstance(exc, click.exceptions.Abort):
+        if type(exc).__name__ == "Abort":  # typer's (vendored) click
             _echo_err("arter: aborted")
             sys.exit(130)
-        if isinstance(exc, click.ClickException):
-            _echo_err(f"arter: {_one_line(exc.format_message())}")
-            sys.exit(exc.exit_code if exc.exit_code else EXIT_BAD_INPUT)
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):  # a usage error
+            message = _one_line(exc.format_message())
+            if message:  # empty when the help was shown instead
+                _echo_err(f"arter: {message} (see arter --help)")
+            sys.exit(exc.exit_code or EXIT_BAD_INPUT)
         prefix = "arter: error" if isinstance(exc, StageError) else f"arter: {type(exc).__name__}"
         _echo_err(f"{prefix}: {_one_line(exc)}")
         sys.exit(EXIT_BAD_INPUT if isinstance(exc, (StageError, OSError)) else EXIT_FAILED)

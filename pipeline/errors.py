@@ -8,7 +8,8 @@ alongside the location so that only real keys and indices are printed
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from pydantic import ValidationError
 

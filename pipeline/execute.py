@@ -11,10 +11,11 @@ manifest lock, touching nothing else in the file.
 from __future__ import annotations
 
 import traceback
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from pipeline import registry
 from pipeline.fingerprint import UPSTREAM, fingerprint_of, stage_inputs
@@ -37,7 +38,7 @@ class StageOutcome:
 
 
 def _now() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 def check_upstream(loaded: LoadedManifest, stage: str) -> None:
@@ -174,7 +175,7 @@ def run_stage(
             "artifacts": output.artifacts,
         })
         _record(path, stage, done, force, output.node_updates)
-    except Exception as exc:  # the stage failed: record it, keep the manifest valid
+    except Exception as exc:  # noqa: BLE001  (the stage boundary: any failure is recorded)
         message = str(exc) if isinstance(exc, StageError) else f"{type(exc).__name__}: {exc}"
         message = " ".join(message.split()) or type(exc).__name__
         log(f"{stage}: failed: {message}")

@@ -9,8 +9,9 @@ over the items on the task runner the manifest's ``runner`` names, started on fi
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from prefect import flow, get_run_logger, task, unmapped
 from prefect.cache_policies import NO_CACHE
@@ -129,10 +130,28 @@ def pipeline_flow(manifest_path: str, stages: list[str] | None = None,
     return outcomes
 
 
-def outcome_lines(outcomes: dict[str, str]) -> list[str]:
-    return [f"{stage}: {status}" for stage, status in outcomes.items()]
+def drain_to_api() -> None:
+    """Send buffered logs and events to the API now, before ``arter run`` stops its server."""
+    import inspect
+
+    from prefect.events.worker import EventsWorker
+    from prefect.logging.handlers import APILogWorker
+    from prefect.utilities.asyncutils import run_coro_as_sync
+
+    async def drain() -> None:
+        try:
+            pending = APILogWorker.instance().drain()
+            if inspect.isawaitable(pending):
+                await pending
+        except RuntimeError:  # the log worker never started
+            pass
+        pending = EventsWorker.drain_all()
+        if inspect.isawaitable(pending):
+            await pending
+
+    run_coro_as_sync(drain())
 
 
-__all__ = ["STAGE_FLOWS", "StageOutcome", "pipeline_flow", "run_item"] + [
+__all__ = ["STAGE_FLOWS", "StageOutcome", "drain_to_api", "pipeline_flow", "run_item"] + [
     f"{s}_flow" for s in STAGE_FLOWS
 ]

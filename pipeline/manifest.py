@@ -13,9 +13,10 @@ is migrated on the raw dict before validation through :data:`MIGRATIONS`.
 from __future__ import annotations
 
 import posixpath
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import PurePosixPath
-from typing import Annotated, Any, Callable, Literal, Optional, Union
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import (
     AfterValidator,
@@ -56,12 +57,12 @@ class RunnerConfig(BaseModel):
         "thread", description="thread/process: Prefect's task runners; dask: prefect-dask."
     )
     workers: int = Field(2, ge=1, le=1024, description="Parallel workers (threads/processes).")
-    address: Optional[str] = Field(
+    address: str | None = Field(
         None, description="Dask scheduler address (tcp://host:8786); none: a LocalCluster."
     )
 
     @model_validator(mode="after")
-    def _address_needs_dask(self) -> "RunnerConfig":
+    def _address_needs_dask(self) -> RunnerConfig:
         if self.address is not None and self.kind != "dask":
             raise ValueError("address is only used with kind 'dask'")
         return self
@@ -73,19 +74,19 @@ class StageResult(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     status: Literal["ok", "failed", "running"]
-    fingerprint: Optional[str] = Field(None, description="sha256 of the stage's inputs.")
+    fingerprint: str | None = Field(None, description="sha256 of the stage's inputs.")
     inputs: dict[str, Any] = Field(
         default_factory=dict,
         description="Hashes behind the fingerprint (config, env, seed, backend, upstream), "
         "so `arter status` can say what changed.",
     )
-    backend: Optional[str] = None
-    backend_version: Optional[str] = None
-    seed: Optional[int] = None
-    started: Optional[datetime] = None
-    finished: Optional[datetime] = None
-    flow_run_id: Optional[str] = None
-    error: Optional[str] = None
+    backend: str | None = None
+    backend_version: str | None = None
+    seed: int | None = None
+    started: datetime | None = None
+    finished: datetime | None = None
+    flow_run_id: str | None = None
+    error: str | None = None
     data: dict[str, Any] = Field(default_factory=dict)
     metrics: dict[str, Any] = Field(default_factory=dict)
     artifacts: dict[str, str] = Field(
@@ -100,24 +101,24 @@ class HistoryEntry(BaseModel):
 
     stage: Literal["record", "segment", "annotate", "reward", "train"]
     status: Literal["ok", "failed"]
-    fingerprint: Optional[str] = None
-    backend: Optional[str] = None
-    backend_version: Optional[str] = None
+    fingerprint: str | None = None
+    backend: str | None = None
+    backend_version: str | None = None
     forced: bool = False
-    started: Optional[datetime] = None
-    finished: Optional[datetime] = None
-    flow_run_id: Optional[str] = None
-    error: Optional[str] = None
+    started: datetime | None = None
+    finished: datetime | None = None
+    flow_run_id: str | None = None
+    error: str | None = None
 
 
 class Results(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    record: Optional[StageResult] = None
-    segment: Optional[StageResult] = None
-    annotate: Optional[StageResult] = None
-    reward: Optional[StageResult] = None
-    train: Optional[StageResult] = None
+    record: StageResult | None = None
+    segment: StageResult | None = None
+    annotate: StageResult | None = None
+    reward: StageResult | None = None
+    train: StageResult | None = None
 
     def get(self, stage: str) -> StageResult | None:
         return getattr(self, stage)
@@ -128,13 +129,13 @@ class ManifestBase(BaseModel):
 
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
 
-    schema_: Optional[str] = Field(
+    schema_: str | None = Field(
         None, alias="$schema", description="JSON Schema for editors, e.g. \"schema.json\"."
     )
     schema_version: int = Field(SCHEMA_VERSION, ge=1, description="Manifest format version.")
     name: str = Field(pattern=NAME_PATTERN, max_length=100, description="Experiment name.")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Every stage's seed derives from it.")
-    run_dir: Optional[str] = Field(
+    run_dir: str | None = Field(
         None,
         description="Folder for the stages' files, relative to the manifest file "
         "(default: runs/<name> next to the manifest).",
@@ -176,9 +177,10 @@ def _no_backends(stage: str) -> Callable[[Any], Any]:
 def _stage_field_type(stage: str) -> Any:
     entries = registry.stage_backends(stage)
     if not entries:
-        return Annotated[Optional[dict[str, Any]], AfterValidator(_no_backends(stage))]
+        return Annotated[dict[str, Any] | None, AfterValidator(_no_backends(stage))]
     classes = tuple(entry.config_cls for entry in entries.values())
-    return Optional[Annotated[Union[classes], Field(discriminator="backend")]]  # type: ignore[valid-type]
+    union = Union[classes]  # noqa: UP007  (a union over a runtime tuple of classes)
+    return Annotated[union, Field(discriminator="backend")] | None
 
 
 def _fill_default_backends(values: Any) -> Any:

@@ -21,6 +21,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 from types import TracebackType
+from typing import Self
 
 from stages.base import StageError
 
@@ -53,7 +54,7 @@ class LocalPrefectServer:
         self._home: Path | None = None
         self._log: Path | None = None
 
-    def __enter__(self) -> "LocalPrefectServer":
+    def __enter__(self) -> Self:
         existing = os.environ.get("PREFECT_API_URL")
         if existing:
             self.api_url = existing

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import os
 import time
+from itertools import pairwise
 from pathlib import Path
 from typing import Literal
 
@@ -113,7 +114,7 @@ class SegmentTestBackend:
         children = [
             SegmentNode(id=str(i + 1), start=a, end=b, t_start=a * 0.2, t_end=b * 0.2,
                         label=f"part {i + 1}")
-            for i, (a, b) in enumerate(zip(bounds, bounds[1:]))
+            for i, (a, b) in enumerate(pairwise(bounds))
         ]
         tree = SegmentNode(id="0", start=0, end=steps, t_start=0.0, t_end=steps * 0.2,
                            label="whole", children=children)

@@ -58,5 +58,5 @@ def arter(*args: str, api_url: str | None = None, timeout: float = 240,
           env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "pipeline", *args], capture_output=True, text=True,
-        timeout=timeout, env=env or subprocess_env(api_url), cwd=REPO,
+        timeout=timeout, env=env or subprocess_env(api_url), cwd=REPO, check=False,
     )

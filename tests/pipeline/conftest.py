@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
-
-import pytest
+from typing import Any
 
 import arter_test_backends  # noqa: F401  (registers the test backends)
+import pytest
 from arter_test_helpers import write_manifest_file
 
 

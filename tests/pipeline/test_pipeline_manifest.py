@@ -6,10 +6,10 @@ import json
 from pathlib import Path
 
 import pytest
-
 from arter_test_helpers import arter, manifest_dict
+
 from pipeline.errors import ManifestError, json_path
-from pipeline.manifest import SCHEMA_VERSION, MIGRATIONS, SEED_OFFSETS, manifest_model
+from pipeline.manifest import MIGRATIONS, SCHEMA_VERSION, SEED_OFFSETS
 from pipeline.store import MAX_MANIFEST_BYTES, load_manifest
 
 
@@ -117,8 +117,8 @@ def test_demo_paths_are_checked_too(write_manifest) -> None:
     raw["results"] = {"record": {"status": "ok", "data": {"demos": [demo]}}}
     problems = problems_of(write_manifest(raw))
     assert problems == [("results.record.data.demos[0].csv",
-                         "absolute path '/tmp/x.csv' not allowed; store it relative to the "
-                         "manifest file")]
+                         ("absolute path '/tmp/x.csv' not allowed; store it relative to the "
+                          "manifest file"))]
 
 
 def test_segment_trees_are_validated(write_manifest) -> None:
@@ -139,7 +139,7 @@ def test_truncated_json(tmp_path: Path) -> None:
 def test_non_utf8_bytes(tmp_path: Path) -> None:
     path = tmp_path / "m.json"
     path.write_bytes(b'{"name": "caf\xe9"}')
-    (where, message), = problems_of(path)
+    (_where, message), = problems_of(path)
     assert message == "not UTF-8 text: byte 0xe9 at offset 13"
 
 
@@ -154,7 +154,7 @@ def test_oversize_file_is_refused_before_parsing(tmp_path: Path) -> None:
     with open(path, "wb") as handle:  # 50 MiB of not-even-JSON: parsing would fail differently
         handle.truncate(50 * 1024 * 1024)
     assert path.stat().st_size > MAX_MANIFEST_BYTES
-    (where, message), = problems_of(path)
+    (_where, message), = problems_of(path)
     assert "over the 50 MB limit" in message and "refused before parsing" in message
 
 

@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from arter_test_helpers import HERE, REPO, manifest_dict
+
 from pipeline.errors import ManifestError
 from pipeline.execute import run_stage
 from pipeline.store import load_manifest, run_lock, update_manifest, write_atomic
@@ -72,9 +72,9 @@ def test_second_run_lock_stops_at_once(write_manifest) -> None:
     path = write_manifest()
     with run_lock(path):
         began = time.perf_counter()
-        with pytest.raises(StageError, match="another `arter run` is using this manifest"):
-            with run_lock(path):
-                pass
+        with pytest.raises(StageError, match="another `arter run` is using this manifest"), \
+                run_lock(path):
+            pass
         assert time.perf_counter() - began < 5
     with run_lock(path):  # released: free again
         pass
