@@ -285,8 +285,8 @@ class HiroAgent:
                 b = self.low_buffer.sample(self.rng, cfg.batch_size)
                 stats.update({f"low/{k}": v for k, v in
                               self.low.update(b["x"], b["a"], b["r"], b["x2"], b["d"]).items()})
-        if self.step % self.high_every == 0 and len(self.high_buffer) >= cfg.batch_size:
-            b = self.high_buffer.sample(self.rng, cfg.batch_size)
+        if self.step % self.high_every == 0 and len(self.high_buffer) >= cfg.high_batch_size:
+            b = self.high_buffer.sample(self.rng, cfg.high_batch_size)
             goal = self.relabel(b) if cfg.off_policy_correction else b["goal"]
             stats.update({f"high/{k}": v for k, v in
                           self.high.update(b["obs"], goal, b["r"], b["obs2"], b["d"]).items()})

@@ -66,7 +66,11 @@ class HiroTrainConfig(_RunSettings):
         default_factory=lambda: [2.0, 0.5, 0.3],
         description="Largest relative subgoal per feature, raw units (one per subgoal feature).",
     )
-    batch_size: int = Field(128, ge=1)
+    batch_size: int = Field(128, ge=1, description="Low-level TD3 minibatch.")
+    high_batch_size: int = Field(
+        64, ge=1, description="High-level minibatch; each item is relabelled over c steps and "
+        "all candidates, which makes it the costliest part of HIRO's update.",
+    )
     buffer_size: int = Field(200_000, ge=1, description="Low-level replay capacity (transitions).")
     learning_starts: int = Field(1_000, ge=0, description="Uniform random actions before this step.")
     low_lr: float = Field(3e-4, gt=0, description="Low-level actor and critic learning rate.")
@@ -117,7 +121,7 @@ class OptionCriticTrainConfig(_RunSettings):
     backend: Literal["option_critic"] = "option_critic"
     n_options: int = Field(4, ge=1, description="Number of options.")
     lr: float = Field(7e-4, gt=0, description="Learning rate of the whole network.")
-    rollout_length: int = Field(16, ge=1, description="Steps per n-step update (or episode end).")
+    rollout_length: int = Field(32, ge=1, description="Steps per n-step update (or episode end).")
     xi: float = Field(0.01, ge=0, description="Termination regularizer (deliberation cost).")
     entropy: float = Field(0.01, ge=0, description="Entropy bonus of the intra-option policies.")
     epsilon_start: float = Field(1.0, ge=0, le=1, description="Policy over options: epsilon-greedy.")
