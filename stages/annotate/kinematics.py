@@ -122,8 +122,9 @@ def moved_parts(rows: SegmentRows, limits: dict[str, JointLimit],
             angle = np.concatenate([[0.0], np.cumsum(dq) * dt])
             change, unit = float(angle[-1]), "rad"
             travel = float(np.max(angle) - np.min(angle))
-            moved = travel >= thresholds.wheel_rotation
-            direction = _direction(change, 0.5 * thresholds.wheel_rotation)
+            needed = thresholds.wheel_rotation
+            moved = travel >= needed
+            direction = _direction(change, 0.5 * needed)
         else:
             q = _column(rows.states, f"q_{joint}")
             scale = joint_scale(joint, limit)
@@ -139,10 +140,13 @@ def moved_parts(rows: SegmentRows, limits: dict[str, JointLimit],
         if not moved:
             continue
         part = next(p for p, joints in PART_GROUPS.items() if joint in joints)
-        entry = found.setdefault(part, {"part": part, "joints": {}, "units": set(), "dirs": set()})
+        entry = found.setdefault(part, {"part": part, "joints": {}, "units": set(), "dirs": set(),
+                                        "travel": 0.0, "salience": 0.0})
         entry["joints"][joint] = round(change, 4)
         entry["units"].add(unit)
         entry["dirs"].add(direction)
+        entry["travel"] = max(entry["travel"], travel)
+        entry["salience"] = max(entry["salience"], travel / needed if needed > 0 else math.inf)
     parts = []
     for part in PART_NAMES:
         if part not in found:
@@ -156,6 +160,9 @@ def moved_parts(rows: SegmentRows, limits: dict[str, JointLimit],
             "change": max(changes, key=abs),
             "unit": entry["units"].pop() if len(entry["units"]) == 1 else "mixed",
             "direction": dirs.pop() if len(dirs) == 1 else "mixed",
+            "travel": round(entry["travel"], 4),  # largest swept range of its joints
+            # how many times its threshold the part moved: orders the sentence's clauses
+            "salience": round(min(entry["salience"], 1e6), 2),
             "joints": entry["joints"],
         })
     return parts

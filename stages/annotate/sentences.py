@@ -42,21 +42,29 @@ def _wheel_names(labels: list[str]) -> str:
     return _join([label.replace("_", " ") + " wheel" for label in labels])
 
 
+def _degrees(radians: float) -> str:
+    value = round(abs(math.degrees(radians)))
+    return f"{value} degree" + ("" if value == 1 else "s")
+
+
 def _part_phrase(entry: dict) -> str:
-    part, change, unit = entry["part"], entry["change"], entry["unit"]
+    part, change, unit, travel = entry["part"], entry["change"], entry["unit"], entry["travel"]
     if part == "wheels":
-        return "the wheels turn"
-    if part == "cabin":
-        return f"the cabin turns {abs(math.degrees(change)):.0f} degrees"
+        return "the wheels turn" if entry["direction"] != "both" else "the wheels rock back and forth"
     if part == "legs":
         axles = sorted({joint.split("_")[0] for joint in entry["joints"]})
         return f"the {axles[0]} legs move" if len(axles) == 1 else "the front and rear legs move"
     if part == "steering":
         return "the wheels steer"
+    if entry["direction"] == "both":
+        amount = f"{travel:.2f} m" if unit == "m" else _degrees(travel)
+        return f"the {part} moves back and forth ({amount})"
+    if part == "cabin":
+        return f"the cabin turns {_degrees(change)}"
     if unit == "m":
         verb = "extends" if change > 0 else "retracts"
         return f"the {part} {verb} {abs(change):.2f} m"
-    return f"the {part} rotates {math.degrees(change):+.0f} degrees"
+    return f"the {part} rotates {'+' if change > 0 else '-'}{_degrees(change)}"
 
 
 def describe(record: dict) -> str:
@@ -66,6 +74,7 @@ def describe(record: dict) -> str:
     motion = _MOTION[base["motion"]].format(
         dist=abs(base["dx"]), speed=base["max_speed"], height=abs(base["dz"]),
         yaw=abs(base["dyaw_deg"]))
+    motion = motion.replace(" 1 degrees", " 1 degree")
     for extra in base["motions"][1:]:
         if extra in ("advance", "reverse"):
             motion += f" while rolling {abs(base['dx']):.2f} m {'forward' if extra == 'advance' else 'back'}"
@@ -83,7 +92,9 @@ def describe(record: dict) -> str:
         first += f", pitching {'nose up' if pitch > 0 else 'nose down'} {abs(pitch):.1f} degrees"
     first += "."
 
-    clauses = [_part_phrase(e) for e in record["moved_parts"]]
+    # Parts that moved most (against their thresholds) first.
+    parts = sorted(record["moved_parts"], key=lambda e: -e["salience"])
+    clauses = [_part_phrase(e) for e in parts]
     if record["wheels_lifted"]:
         clauses.append(f"{_wheel_names(record['wheels_lifted'])} leave the ground")
     if record["wheels_landed"]:
