@@ -27,6 +27,12 @@ STABILITY_FEATURES = ("base_wx", "base_wy")
 #: Least ratio of net change to path length within the segment: a feature that wanders
 #: (noise, shaking) rather than heads somewhere is no progress target.
 MIN_DIRECTEDNESS = 0.5
+#: Smallest range (m or rad) a feature is normalized by: a feature whose range over the whole
+#: demo is tiny (a passive joint drifting by 0.05 rad) must not outrank a 5 m drive.
+MIN_RANGE = 0.25
+#: A joint counts as moved by the demonstrator in a segment when its command (in [-1, 1])
+#: exceeds this somewhere in it; joints that move without a command are dragged along.
+COMMAND_FLOOR = 0.15
 #: Smallest mean tilt rate (rad/s) used to size the stability weight, so a segment that barely
 #: shakes does not get a huge weight.
 MIN_TILT_RATE = 0.02
@@ -36,10 +42,14 @@ def is_configuration_feature(name: str) -> bool:
     """Features that describe where the robot is (progress targets), not how fast it moves.
 
     Velocities are excluded (a target speed is not a goal), so are the quaternion (roll and
-    pitch say the same) and the obstacle/goal distances (linear in base and axle x).
+    pitch say the same), the obstacle/goal distances (linear in base and axle x), and the
+    heading-keeping features: lateral position and steering angles are small corrections
+    that keep the robot on the slab, not where a phase is meant to end.
     """
+    if name.endswith("_steering"):
+        return False
     return (
-        name in ("base_x", "base_y", "base_z", "base_roll", "base_pitch", "shovel_dx", "shovel_h")
+        name in ("base_x", "base_z", "base_roll", "base_pitch", "shovel_dx", "shovel_h")
         or name.startswith("q_")
         or name.endswith("_clearance")
     )
@@ -91,19 +101,26 @@ def segment_frames(frames: np.ndarray, start: int, end: int) -> np.ndarray:
 
 
 def rank_changes(
-    frames: np.ndarray, names: Sequence[str], start: int, end: int
+    frames: np.ndarray, names: Sequence[str], start: int, end: int,
+    commands: dict[str, np.ndarray] | None = None,
 ) -> list[tuple[str, float, float]]:
     """(feature, normalized change, signed change) of configuration features, largest first.
 
-    Normalized change: net change over the segment / the feature's range over the whole demo.
-    Features that barely move (``NOISE_FLOOR``) or wander (``MIN_DIRECTEDNESS``) are left out.
+    Normalized change: net change over the segment / the feature's range over the whole demo
+    (at least ``MIN_RANGE``). Features that barely move (``NOISE_FLOOR``), wander
+    (``MIN_DIRECTEDNESS``), or are joints the demonstrator did not command in the segment
+    (``commands``: joint -> the log's ``a_<joint>`` column, when known) are left out.
     """
     seg = segment_frames(frames, start, end)
-    ranges = frames.max(axis=0) - frames.min(axis=0)
+    ranges = np.maximum(frames.max(axis=0) - frames.min(axis=0), MIN_RANGE)
     ranked = []
     for i, name in enumerate(names):
-        if not is_configuration_feature(name) or ranges[i] < NOISE_FLOOR:
+        if not is_configuration_feature(name):
             continue
+        joint = name[2:] if name.startswith("q_") else None
+        if commands is not None and joint in commands:
+            if np.abs(commands[joint][start:end]).max(initial=0.0) < COMMAND_FLOOR:
+                continue
         delta = float(seg[-1, i] - seg[0, i])
         path = float(np.abs(np.diff(seg[:, i])).sum())
         if abs(delta) < NOISE_FLOOR or abs(delta) < MIN_DIRECTEDNESS * path:
@@ -114,12 +131,13 @@ def rank_changes(
 
 
 def derive_reward(
-    frames: np.ndarray, names: Sequence[str], start: int, end: int, config: DemoRewardConfig
+    frames: np.ndarray, names: Sequence[str], start: int, end: int, config: DemoRewardConfig,
+    commands: dict[str, np.ndarray] | None = None,
 ) -> DerivedReward:
     """The demo backend's reward, termination and step limit for segment ``[start, end)``."""
     seg = segment_frames(frames, start, end)
     index = {n: i for i, n in enumerate(names)}
-    ranked = rank_changes(frames, names, start, end)
+    ranked = rank_changes(frames, names, start, end, commands)
     chosen = [r for r in ranked if r[1] >= config.min_change][: config.max_features]
     weak = not chosen
     if weak:

@@ -17,7 +17,7 @@ from env.features import feature_groups, feature_names
 from stages.reward.config import DemoRewardConfig, TransformersRewardConfig, ValidationSettings
 from stages.reward.derive import derive_reward, segment_frames
 from stages.reward.expression import ExpressionError, compile_expression
-from stages.reward.tasks import DemoTask, LeafTask, load_feature_log
+from stages.reward.tasks import DemoTask, LeafTask, load_commands, load_feature_log
 from stages.reward.validation import Baselines, RolloutSource, make_baselines, validate_reward
 
 
@@ -83,10 +83,10 @@ def judge_candidate(
 def reward_leaf(
     leaf: LeafTask, frames: np.ndarray, names: list[str], groups: dict[str, list[str]],
     demo_config: DemoRewardConfig, settings: ValidationSettings, source: RolloutSource | None,
-    seed: int, origin: dict[str, Any],
+    seed: int, origin: dict[str, Any], commands: dict[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """The ``node.reward`` of one leaf."""
-    derived = derive_reward(frames, names, leaf.start, leaf.end, demo_config)
+    derived = derive_reward(frames, names, leaf.start, leaf.end, demo_config, commands)
     seg = segment_frames(frames, leaf.start, leaf.end)
     baselines = make_baselines(source, leaf.start, len(seg) - 1, settings, seed)
     termination = compile_expression(derived.termination, names, groups)
@@ -128,12 +128,13 @@ def reward_demo(task: DemoTask) -> dict[str, Any]:
     groups = feature_groups(env_config)
     demo_config, settings = settings_of(parse_config(task.config))
     frames = load_feature_log(task.csv_path, names)
+    commands = load_commands(task.csv_path) or None
     source = open_rollouts(env_config, task.npz_path, settings) if task.leaves else None
     try:
         updates = {
             leaf.node_id: {"reward": reward_leaf(
                 leaf, frames, names, groups, demo_config, settings, source,
-                seed=task.seed * 1009 + i, origin=task.source,
+                seed=task.seed * 1009 + i, origin=task.source, commands=commands,
             )}
             for i, leaf in enumerate(task.leaves)
         }

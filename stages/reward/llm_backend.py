@@ -65,9 +65,13 @@ def resolve_model(model: str, gguf_file: str | None, base_dir: Path) -> tuple[Pa
 class TextGenerator:
     """A causal LM and its tokenizer, sampling several answers to one prompt."""
 
-    def __init__(self, folder: Path, gguf_file: str | None = None) -> None:
+    def __init__(self, folder: Path, gguf_file: str | None = None, threads: int | None = None) -> None:
+        import torch
         from transformers import AutoModelForCausalLM, AutoTokenizer
         from transformers.utils import logging as hf_logging
+
+        if threads is not None:
+            torch.set_num_threads(threads)
 
         hf_logging.disable_progress_bar()
         extra = {"gguf_file": gguf_file} if gguf_file else {}
@@ -131,7 +135,7 @@ class TransformersRewardBackend:
         glossary_text = glossary(names, groups)
         folder, gguf_file, label = resolve_model(config.model, config.gguf_file, ctx.manifest_dir)
         ctx.log(f"reward[transformers]: loading {label}")
-        generator = TextGenerator(folder, gguf_file)
+        generator = TextGenerator(folder, gguf_file, threads=config.threads)
         origin = {"backend": self.name, "model": label, "prompt_hash": template_hash(template)}
         n = 0
         for task in tasks:

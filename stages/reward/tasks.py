@@ -105,6 +105,15 @@ def demo_tasks(ctx: StageContext, config_dump: dict[str, Any]) -> list[DemoTask]
     return tasks
 
 
+def load_commands(csv_path: str | Path) -> dict[str, np.ndarray]:
+    """The log's action columns (``a_<joint>`` -> commands in [-1, 1], NaN-free), if any."""
+    import pandas as pd
+
+    table = pd.read_csv(csv_path)
+    return {c[2:]: np.nan_to_num(table[c].to_numpy(dtype=np.float64)) for c in table.columns
+            if c.startswith("a_")}
+
+
 def load_feature_log(csv_path: str | Path, names: list[str]) -> np.ndarray:
     """The CSV log's feature columns in ``names`` order, float64 ``[steps, n_features]``."""
     import pandas as pd

@@ -113,3 +113,26 @@ def test_static_segment_gets_a_keep_still_reward_that_is_reported_weak():
     derived = derive_reward(frames, NAMES, 10, 19, DemoRewardConfig())
     assert derived.weak and derived.features == []
     assert compile_expression(derived.termination)(frames[10:20]).max() == 0
+
+
+def test_joints_moved_without_a_command_are_not_progress_targets(demo):
+    frames, actions, bounds = demo
+    start, end = bounds[1]  # the boom phase
+    commands = {"boom": np.zeros(len(actions)), "dipper": np.zeros(len(actions))}
+    commands["boom"][start:end] = 0.8
+    assert rank_changes(frames, NAMES, start, end, commands)[0][0] == "q_boom"
+    commands["boom"][:] = 0.05  # below the command floor: the boom was dragged, not driven
+    assert "q_boom" not in [r[0] for r in rank_changes(frames, NAMES, start, end, commands)]
+
+
+def test_small_range_features_do_not_outrank_a_long_drive():
+    frames = np.zeros((41, len(NAMES)))
+    idx = {n: i for i, n in enumerate(NAMES)}
+    frames[:, idx["base_x"]] = np.linspace(0, 20, 41)  # 20 m over the demo, 2.5 m here
+    frames[:, idx["q_front_left_swivel"]] = np.r_[np.zeros(10), np.linspace(0, 0.04, 5),
+                                                  np.full(26, 0.04)]
+    frames[:, idx["q_front_left_steering"]] = frames[:, idx["q_front_left_swivel"]] * 2
+    frames[:, idx["base_y"]] = frames[:, idx["q_front_left_swivel"]]
+    ranked = [r[0] for r in rank_changes(frames, NAMES, 10, 15)]
+    assert ranked[0] == "base_x"
+    assert "q_front_left_steering" not in ranked and "base_y" not in ranked  # heading keeping

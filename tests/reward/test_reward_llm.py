@@ -18,7 +18,7 @@ from .test_reward_backend import fake_env, make_context  # noqa: F401  (fixture)
 class ScriptedGenerator:
     """Stands in for the LLM: answers depend on the task named in the prompt."""
 
-    def __init__(self, folder, gguf_file=None) -> None:
+    def __init__(self, folder, gguf_file=None, threads=None) -> None:
         self.prompts: list[str] = []
 
     def sample(self, prompt, k, seed, max_new_tokens, temperature, top_p):
