@@ -129,10 +129,14 @@ def test_small_range_features_do_not_outrank_a_long_drive():
     frames = np.zeros((41, len(NAMES)))
     idx = {n: i for i, n in enumerate(NAMES)}
     frames[:, idx["base_x"]] = np.linspace(0, 20, 41)  # 20 m over the demo, 2.5 m here
-    frames[:, idx["q_front_left_swivel"]] = np.r_[np.zeros(10), np.linspace(0, 0.04, 5),
-                                                  np.full(26, 0.04)]
-    frames[:, idx["q_front_left_steering"]] = frames[:, idx["q_front_left_swivel"]] * 2
-    frames[:, idx["base_y"]] = frames[:, idx["q_front_left_swivel"]]
+    drift = np.r_[np.zeros(10), np.linspace(0, 1, 5), np.ones(26)]
+    frames[:, idx["q_front_left_swivel"]] = 0.02 * drift  # its whole range: 0.02 rad
+    frames[:, idx["q_front_left_steering"]] = 0.08 * drift
+    frames[:, idx["base_y"]] = 0.08 * drift
     ranked = [r[0] for r in rank_changes(frames, NAMES, 10, 15)]
-    assert ranked[0] == "base_x"
+    # normalized by its own range the swivel's drift would score 1.0; by MIN_RANGE, 0.08
+    assert ranked[:2] == ["base_x", "q_front_left_swivel"]
     assert "q_front_left_steering" not in ranked and "base_y" not in ranked  # heading keeping
+    frames[:, idx["q_front_left_swivel"]] = 0.2 * drift  # a bigger drift, but never commanded
+    commands = {"front_left_swivel": np.full(40, 0.05)}
+    assert [r[0] for r in rank_changes(frames, NAMES, 10, 15, commands)] == ["base_x"]
