@@ -14,26 +14,45 @@ from arter_test_helpers import REPO, arter, manifest_dict, subprocess_env, write
 HEAVY = ("prefect", "torch", "mujoco")
 
 
+def _real_backends_manifest(folder: Path) -> Path:
+    """Each stage package's default backend with default settings (stages without one: out)."""
+    from pipeline import registry
+
+    stages = {s: {} for s in ("record", "segment", "annotate", "reward", "train")
+              if registry.default_backend(s) is not None}
+    path = folder / "real.json"
+    path.write_text(json.dumps({"name": "real", "run_dir": "run", "stages": stages}))
+    return path
+
+
 def test_cheap_commands_import_no_heavy_module(tmp_path: Path) -> None:
-    path = write_manifest_file(tmp_path)
+    """validate/status/show/schema/evaluate on test and real backends: no prefect/torch/mujoco."""
+    paths = [write_manifest_file(tmp_path), _real_backends_manifest(tmp_path)]
     probe = (
         "import sys, io, contextlib\n"
         "from pipeline.cli import main\n"
-        "for args in (['validate', P], ['status', P], ['status', P, '--json'], ['show', P],"
+        "codes = []\n"
+        "for P in PATHS:\n"
+        "    for args in (['validate', P], ['status', P], ['status', P, '--json'], ['show', P],"
         " ['schema'], ['evaluate', P, '--stage', 'record']):\n"
-        "    out = io.StringIO()\n"
-        "    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):\n"
-        "        try:\n"
-        "            main(args)\n"
-        "        except SystemExit:\n"
-        "            pass\n"
+        "        out = io.StringIO()\n"
+        "        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):\n"
+        "            try:\n"
+        "                main(args)\n"
+        "            except SystemExit as exc:\n"
+        "                codes.append(exc.code or 0)\n"
+        "            else:\n"
+        "                codes.append(0)\n"
         f"heavy = [m for m in {HEAVY!r} if m in sys.modules]\n"
+        "print('CODES', codes)\n"
         "print('HEAVY', heavy)\n"
-    ).replace("P", repr(str(path)))
+    ).replace("PATHS", repr([str(p) for p in paths]))
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                             env=subprocess_env(), cwd=REPO, timeout=120, check=False)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip().splitlines()[-1] == "HEAVY []"
+    lines = result.stdout.strip().splitlines()
+    assert lines[-2] == "CODES " + str([0, 0, 0, 0, 0, 2] * 2)  # evaluate: no results yet
+    assert lines[-1] == "HEAVY []"
 
 
 def test_validate_ok_and_status_json(tmp_path: Path) -> None:
@@ -124,7 +143,7 @@ def test_failed_stage_exits_1_and_missing_upstream_exits_2(tmp_path: Path,
 def test_concurrent_runs_second_stops_with_a_clear_message(tmp_path: Path,
                                                           prefect_harness: str) -> None:
     raw = manifest_dict()
-    raw["stages"]["record"]["sleep_s"] = 6.0
+    raw["stages"]["record"]["sleep_s"] = 4.0
     path = write_manifest_file(tmp_path, raw)
     first = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(path), "--stage",
                               "record"], env=subprocess_env(prefect_harness), cwd=REPO,

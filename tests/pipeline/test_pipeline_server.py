@@ -1,0 +1,72 @@
+"""The run's own Prefect server, and a run killed in the middle of a stage."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from arter_test_helpers import REPO, manifest_dict, subprocess_env, write_manifest_file
+from pipeline.execute import run_stage
+from pipeline.fingerprint import stage_states
+from pipeline.server import LocalPrefectServer, api_healthy
+from pipeline.store import load_manifest
+
+
+@pytest.mark.slow
+def test_local_server_starts_on_loopback_and_stops(monkeypatch) -> None:
+    monkeypatch.delenv("PREFECT_API_URL", raising=False)
+    with LocalPrefectServer() as server:
+        assert server.started and server.api_url is not None
+        assert server.api_url.startswith("http://127.0.0.1:")
+        assert os.environ["PREFECT_API_URL"] == server.api_url
+        assert api_healthy(server.api_url)
+        home = server._home
+        assert home is not None and home.is_dir()
+        process = server._process
+    assert "PREFECT_API_URL" not in os.environ
+    assert process is not None and process.poll() is not None
+    assert not home.exists()
+    assert not api_healthy(server.api_url, timeout=1.0)
+
+
+def test_existing_api_url_is_used_and_nothing_started(monkeypatch) -> None:
+    monkeypatch.setenv("PREFECT_API_URL", "http://127.0.0.1:9/api")
+    with LocalPrefectServer() as server:
+        assert not server.started and server.api_url == "http://127.0.0.1:9/api"
+    assert os.environ["PREFECT_API_URL"] == "http://127.0.0.1:9/api"
+
+
+def test_run_killed_mid_stage_leaves_a_valid_manifest_and_reruns(tmp_path: Path) -> None:
+    raw = manifest_dict()
+    raw["stages"]["segment"]["sleep_s"] = 30.0
+    path = write_manifest_file(tmp_path, raw)
+    run_stage(path, "record", log=lambda _: None)
+    code = ("import sys, arter_test_backends; from pipeline.execute import run_stage; "
+            "run_stage(sys.argv[1], 'segment')")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(path)], env=subprocess_env(),
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while (json.loads(path.read_text()).get("results", {}).get("segment") or {}).get(
+                "status") != "running":
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    loaded = load_manifest(path)
+    states = {s.stage: s.state for s in stage_states(loaded.manifest)}
+    assert states["record"] == "up to date" and states["segment"] == "running"
+    assert [h.stage for h in loaded.manifest.history] == ["record"]
+    edited = json.loads(path.read_text())
+    edited["stages"]["segment"]["sleep_s"] = 0.0
+    path.write_text(json.dumps(edited))
+    assert run_stage(path, "segment", log=lambda _: None).status == "ok"
+    assert [h.stage for h in load_manifest(path).manifest.history] == ["record", "segment"]
