@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from arter_test_helpers import REPO, manifest_dict, subprocess_env, write_manifest_file
+
 from pipeline.execute import run_stage
 from pipeline.fingerprint import stage_states
 from pipeline.server import LocalPrefectServer, api_healthy
