@@ -96,7 +96,14 @@ class BehaviourCloningConfig(BaseModel):
         -2.0, description="Actor log std after cloning: small, so PPO explores near the demo."
     )
     context_steps: int = Field(
-        3, ge=0, description="Demo steps either side of the segment added to its data."
+        0, ge=0,
+        description="Demo steps before the segment added to its data (those after it belong to the "
+        "next phase: cloned, they leaked its arm motion into a short stop phase).",
+    )
+    hold_pairs: int = Field(
+        3, ge=0,
+        description="Copies of (segment end state, zero command) added: an option that reaches its "
+        "end values but not its termination then holds still instead of extrapolating.",
     )
     value_warmup_episodes: int = Field(
         4, ge=0, description="Rollouts of the cloned actor used to fit the critic before PPO."
@@ -113,6 +120,10 @@ class ChainConfig(BaseModel):
     )
     rollouts: int = Field(6, ge=1, description="Seeded chain rollouts per pass.")
     ppo_steps: int = Field(512, ge=0, description="PPO fine-tuning steps per option per pass.")
+    pool: Literal["all", "reached"] = Field(
+        "all", description="Pool the states every link handed over, or only those of links that "
+        "reached their termination.",
+    )
     pool_demo_fraction: float = Field(
         0.5, ge=0, le=1, description="Share of resets drawn from the demo start afterwards."
     )
@@ -161,6 +172,9 @@ class OptionsTrainConfig(BaseModel):
         0.01, ge=0, description="Std of the noise on joint positions (rad or m) at option starts."
     )
     velocity_noise: float = Field(0.01, ge=0, description="Std of the noise on joint velocities.")
+    hold_idle_joints: bool = Field(
+        True, description="Options command only the joints their demo segment moves; the rest hold.",
+    )
     success_bonus: float = Field(10.0, ge=0, description="Added when the termination holds.")
     failure_penalty: float = Field(10.0, ge=0, description="Subtracted on fall or collision.")
     ppo_steps: int = Field(1_024, ge=0, description="PPO env steps per option (first pass).")

@@ -19,7 +19,7 @@ import numpy as np
 
 from env.config import EnvConfig
 from env.features import feature_groups
-from stages.train.option_env import GOAL_REASONS, StartStateEnv, termination_reason
+from stages.train.option_env import GOAL_REASONS, StartStateEnv, masked_action, termination_reason
 
 
 @dataclass
@@ -31,6 +31,7 @@ class OptionEntry:
     termination: str
     step_limit: int
     start_observations: np.ndarray  # normalized observations of its start-state pool
+    action_mask: np.ndarray | None = None  # joints it drives (see OptionSpec.action_mask)
 
 
 class OptionLibrary:
@@ -51,7 +52,7 @@ class OptionLibrary:
 
     def action(self, k: int, obs: np.ndarray) -> np.ndarray:
         action, _ = self.policies[k].predict(obs, deterministic=True)
-        return action
+        return masked_action(action, self.entries[k].action_mask)
 
     def reached(self, k: int, raw: np.ndarray, prev_raw: np.ndarray) -> bool:
         return bool(self.terminations[k](raw, prev_raw) > 0.5)
@@ -64,9 +65,18 @@ class OptionLibrary:
             out[k] = float(np.sqrt(np.mean(diff * diff, axis=1)).min())
         return out
 
-    def mask(self, obs: np.ndarray, ratio: float) -> np.ndarray:
-        """Options that may start here: within ``ratio`` x the nearest option's start distance."""
+    def mask(self, obs: np.ndarray, ratio: float, raw: np.ndarray | None = None) -> np.ndarray:
+        """Options that may start here.
+
+        An option whose termination already holds in ``raw`` would end at once, so it may
+        not start; among the others, those within ``ratio`` x the nearest start distance.
+        If every option is done here, the nearest may start (a mask must allow one).
+        """
         dist = self.start_distances(obs)
+        if raw is not None:
+            done = np.array([self.reached(k, raw, raw) for k in range(len(self.entries))])
+            if not done.all():
+                dist = np.where(done, np.inf, dist)
         return dist <= ratio * dist.min() + 1e-9
 
 
@@ -191,11 +201,11 @@ class LearnedController:
         self.last = None
         self.done = False
 
-    def choose(self, obs: np.ndarray) -> int:
+    def choose(self, obs: np.ndarray, raw: np.ndarray) -> int:
         library = self.runner.library
         hl_obs = high_level_observation(obs, self.last, len(library))
         if self.masking:
-            mask = library.mask(np.asarray(obs), self.mask_ratio)
+            mask = library.mask(np.asarray(obs), self.mask_ratio, raw)
             action, _ = self.model.predict(hl_obs, deterministic=True, action_masks=mask)
         else:
             action, _ = self.model.predict(hl_obs, deterministic=True)
@@ -207,7 +217,7 @@ class LearnedController:
             if self.decisions >= self.max_decisions:
                 self.done = True
                 return None
-            k = self.choose(obs)
+            k = self.choose(obs, raw)
             self.decisions += 1
             self.last = k
             self.runner.start(k)
@@ -262,7 +272,8 @@ class SemiMdpEnv(gym.Env):
     def action_masks(self) -> np.ndarray:
         if not self.masking:
             return np.ones(len(self.library), dtype=bool)
-        return self.library.mask(np.asarray(self._obs), self.mask_ratio)
+        raw = np.asarray(self.task_env.base.raw_features(), dtype=np.float64)
+        return self.library.mask(np.asarray(self._obs), self.mask_ratio, raw)
 
     def step(self, action: int):
         k = int(action)
@@ -315,9 +326,11 @@ def train_high_level(env: SemiMdpEnv, config: Any, seed: int, tensorboard_dir: s
 def collect_chain_states(job: dict[str, Any]) -> dict[str, Any]:
     """One seeded chain rollout from the task start; the states each option really ended in.
 
-    Returns ``{"seed", "links": [...], "end_states": {option index: state}}`` where an end
-    state is recorded only for links that reached their termination (they are where the
-    next option must be able to start). Top level and plain data: runs in any worker.
+    Returns ``{"seed", "links": [...], "end_states": {option index: (state, reached)}}``:
+    the state each link handed over to the next option, whether it reached its termination
+    or ran out of steps (the chain goes on from either, so the next option must cope with
+    both); links ended by the env (fall, collision) hand over nothing. Top level and plain
+    data: runs in any worker.
     """
     from stages.train.sb3_utils import seed_worker
 
@@ -330,15 +343,15 @@ def collect_chain_states(job: dict[str, Any]) -> dict[str, Any]:
     controller = ChainController(library)
     obs, _ = task_env.reset(seed=job["seed"])
     controller.reset(task_env)
-    end_states: dict[int, np.ndarray] = {}
+    end_states: dict[int, tuple[np.ndarray, bool]] = {}
     seen_links = 0
     steps = 0
     reason = None
     while True:
         action = controller.act(obs, task_env)
         for link in controller.links[seen_links:]:
-            if link["reached"]:
-                end_states[link["index"]] = np.asarray(task_env.base.get_state(), dtype=np.float64)
+            end_states[link["index"]] = (np.asarray(task_env.base.get_state(), dtype=np.float64),
+                                         bool(link["reached"]))
         seen_links = len(controller.links)
         if action is None:
             break

@@ -95,12 +95,27 @@ def perturb_joints(base: Any, rng: np.random.Generator, position_std: float, vel
     mujoco.mj_forward(model, data)
 
 
+def masked_action(action: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """The commands an option really sends: zero (hold) where its mask is 0."""
+    action = np.asarray(action, dtype=np.float64).reshape(-1)
+    return action if mask is None else action * mask
+
+
+def active_joints_mask(demo_actions: np.ndarray, threshold: float = 1e-3) -> np.ndarray:
+    """1 for each action column the demonstration segment really commands, else 0."""
+    return (np.abs(np.asarray(demo_actions)).max(axis=0) > threshold).astype(np.float64)
+
+
 @dataclass
 class OptionSpec:
     """One option, in plain data: what it is rewarded for and where it starts.
 
     ``start_states`` are full MuJoCo states (the demo's state at the node's start first);
     ``chain_states`` are states earlier trained options really ended in (chain passes).
+    ``action_mask`` zeroes the commands of joints the segment's demonstration never moves:
+    a zero command holds a servo where it is, while a cloned "almost zero" integrates into
+    a drift that compounds along the chain (swivels and steering wandering off by 0.1 rad
+    over a few options, measured).
     """
 
     node_id: str
@@ -116,6 +131,7 @@ class OptionSpec:
     success_bonus: float = 10.0
     failure_penalty: float = 10.0
     env_factory: str | None = None
+    action_mask: np.ndarray | None = None  # 1 = the option drives this joint, 0 = holds it
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -231,6 +247,7 @@ class OptionEnv(StartStateEnv):
         return obs, info
 
     def step(self, action):
+        action = masked_action(action, self.spec.action_mask)
         obs, task_reward, base_terminated, base_truncated, info = self.base.step(action)
         raw = np.asarray(self.base.raw_features(), dtype=np.float64)
         reason = termination_reason(info)

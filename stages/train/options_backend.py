@@ -26,7 +26,7 @@ import numpy as np
 
 from stages.base import StageContext, StageError, StageOutput
 from stages.train.config import OptionsTrainConfig
-from stages.train.option_env import OptionEnv, OptionSpec
+from stages.train.option_env import OptionEnv, OptionSpec, active_joints_mask
 from stages.types import SegmentNode
 
 
@@ -275,17 +275,20 @@ class OptionsBackend:
             if not 0 <= leaf.start < leaf.end <= n_steps:
                 raise StageError(f"train: leaf node {leaf.id} spans [{leaf.start}, {leaf.end}) beyond "
                                  f"the demo's {n_steps} steps")
-            lo = max(0, leaf.start - cfg.bc.context_steps)
-            hi = min(n_steps, leaf.end + cfg.bc.context_steps)
+            lo, hi = max(0, leaf.start - cfg.bc.context_steps), leaf.end
             spec = OptionSpec(
                 node_id=leaf.id, reward=reward["expression"], termination=reward["termination"],
                 step_limit=int(reward.get("step_limit") or 2 * (leaf.end - leaf.start) + 10),
                 start_states=arrays.states[leaf.start][None, :], env_config=env_config,
                 position_noise=cfg.start_noise, velocity_noise=cfg.velocity_noise,
                 success_bonus=cfg.success_bonus, failure_penalty=cfg.failure_penalty,
+                action_mask=active_joints_mask(arrays.actions[lo:hi]) if cfg.hold_idle_joints else None,
                 meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
             )
-            plans.append(OptionPlan(leaf, spec, arrays.observations[lo:hi], arrays.actions[lo:hi], len(plans)))
+            hold = cfg.bc.hold_pairs
+            bc_obs = np.concatenate([arrays.observations[lo:hi], np.repeat(arrays.observations[hi:hi + 1], hold, 0)])
+            bc_act = np.concatenate([arrays.actions[lo:hi], np.zeros((hold, arrays.actions.shape[1]), np.float32)])
+            plans.append(OptionPlan(leaf, spec, bc_obs, bc_act, len(plans)))
         if not plans:
             raise StageError(f"train: no leaf of {demo['demo_id']} has a validated reward "
                              f"({len(skipped)} skipped); nothing to train")
@@ -338,7 +341,8 @@ class OptionsBackend:
                 f"{k}={v['reached']:.2f}" for k, v in pass_links.items()))
             jobs = []
             for p in plans[1:]:
-                ends = [x["end_states"][p.index - 1] for x in rollouts if (p.index - 1) in x["end_states"]]
+                handed = [x["end_states"][p.index - 1] for x in rollouts if (p.index - 1) in x["end_states"]]
+                ends = [state for state, reached in handed if reached or cfg.chain.pool == "all"]
                 if not ends or cfg.chain.ppo_steps == 0:
                     continue
                 pooled = np.stack(ends) if p.spec.chain_states is None else np.concatenate(
@@ -371,7 +375,7 @@ class OptionsBackend:
             if p.spec.chain_states is not None:
                 starts.extend(_observations_of(env_config, p.spec.chain_states))
             entries.append(OptionEntry(p.node.id, p.policy, p.spec.termination, p.spec.step_limit,
-                                       np.asarray(starts, dtype=np.float32)))
+                                       np.asarray(starts, dtype=np.float32), p.spec.action_mask))
         return entries
 
     def _rollout_job(self, ctx: StageContext, plans: list[OptionPlan], task_start: np.ndarray, seed: int) -> dict:
@@ -379,7 +383,8 @@ class OptionsBackend:
         return {"seed": seed, "env_config": env_config, "start_states": task_start,
                 "position_noise": self.config.evaluation.start_noise,
                 "velocity_noise": self.config.evaluation.start_noise,
-                "entries": [(p.node.id, p.policy, p.spec.termination, p.spec.step_limit) for p in plans]}
+                "entries": [(p.node.id, p.policy, p.spec.termination, p.spec.step_limit, p.spec.action_mask)
+                            for p in plans]}
 
     # ------------------------------------------------------------------ high level and results
     def _finish(self, ctx, demo, tree, arrays, plans, skipped, chain_passes, chain_steps, wall, t0) -> StageOutput:
@@ -521,8 +526,8 @@ def _chain_rollout(job: dict[str, Any]) -> dict[str, Any]:
     """Top-level wrapper: build the entries from tuples, then roll the chain out once."""
     from stages.train.high_level import OptionEntry, collect_chain_states
 
-    entries = [OptionEntry(i, path, term, limit, np.zeros((1, 1), dtype=np.float32))
-               for i, path, term, limit in job["entries"]]
+    entries = [OptionEntry(i, path, term, limit, np.zeros((1, 1), dtype=np.float32), mask)
+               for i, path, term, limit, mask in job["entries"]]
     return collect_chain_states({**job, "entries": entries})
 
 

@@ -178,7 +178,7 @@ def behaviour_clone(
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
         loss_value = total / n
     policy.set_training_mode(False)
     if log_std is not None and hasattr(policy, "log_std"):
@@ -219,7 +219,7 @@ def fit_value(
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
         loss_value = total / n
     return loss_value
 

@@ -2,7 +2,7 @@
 
 :func:`make_demo_context` drives the real ArterEnv with a short scripted maneuver (drive
 forward, raise the boom, extend the telescope), records it with ``RecordTrajectory`` (the
-same CSV/NPZ the record stage writes), cuts it into a hand-written 3-leaf tree and gives
+same CSV/NPZ the record stage writes), cuts it into a hand-written 4-leaf tree and gives
 each leaf the reward stage's demonstration-grounded reward, so the train backends can be
 tested end to end in seconds, before and independently of the record/segment stages.
 """
@@ -25,6 +25,7 @@ PHASES: tuple[tuple[str, int, dict[str, float]], ...] = (
                    "rear_left_wheel": 0.4, "rear_right_wheel": 0.4}),
     ("raise boom", 8, {"boom": 0.8}),
     ("extend telescope", 8, {"telescope": 0.6}),
+    ("turn cabin", 8, {"cabin": 0.5}),
 )
 
 
@@ -54,7 +55,7 @@ def record_demo(folder: Path, env_config: EnvConfig) -> tuple[Path, Path, list[t
 
 def make_demo_context(tmp_path: Path, config: Any, failed_leaf: str | None = None,
                       missing_reward: str | None = None, seed: int = 7) -> StageContext:
-    """A train-stage context over a freshly recorded 3-leaf demo in ``tmp_path``."""
+    """A train-stage context over a freshly recorded 4-leaf demo in ``tmp_path``."""
     from stages.reward.config import DemoRewardConfig
     from stages.reward.derive import derive_reward
 

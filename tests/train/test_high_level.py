@@ -1,0 +1,93 @@
+"""The high level over trained options: chain, semi-MDP env with masks, learned controller."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from test_options_demo import make_demo_context  # noqa: E402
+
+from env.features import feature_names  # noqa: E402
+from stages.train.config import HighLevelConfig, OptionsTrainConfig  # noqa: E402
+from stages.train.high_level import (  # noqa: E402
+    ChainController, LearnedController, OptionLibrary, SemiMdpEnv, train_high_level,
+)
+from stages.train.option_env import StartStateEnv  # noqa: E402
+from stages.train.options_backend import OptionJob, OptionsBackend, train_option  # noqa: E402
+
+BC_ONLY = {"ppo_steps": 0, "eval_episodes": 2, "bc": {"epochs": 300}, "evaluation": {"episodes": 2}}
+
+
+@pytest.fixture(scope="module")
+def cloned(tmp_path_factory):
+    """Four options cloned from the scripted demo (no PPO: fast and close to the demo)."""
+    tmp_path = tmp_path_factory.mktemp("high_level")
+    config = OptionsTrainConfig.model_validate(BC_ONLY)
+    ctx = make_demo_context(tmp_path, config)
+    backend = OptionsBackend(config)
+    _, _, arrays, plans, _ = backend.plan(ctx)
+    for p in plans:
+        result = train_option(OptionJob(
+            spec=p.spec, config=config.model_dump(), seed=11 + p.index, out_dir=str(tmp_path / "options"),
+            ppo_steps=0, eval_seeds=[1, 2], selection_seeds=[3, 4],
+            bc_observations=p.bc_observations, bc_actions=p.bc_actions))
+        p.policy = result["policy"]
+    entries = backend._entries(plans, arrays, ctx.env_config.model_dump())
+    library = OptionLibrary(entries, ctx.env_config.model_dump(), feature_names(ctx.env_config))
+    task_env = StartStateEnv(ctx.env_config.model_dump(), arrays.states[:1], 0.01, 0.01, seed=0)
+    return library, task_env, arrays, plans
+
+
+def test_chain_runs_every_option_in_order_and_logs_each_link(cloned) -> None:
+    library, task_env, arrays, plans = cloned
+    controller = ChainController(library)
+    obs, _ = task_env.reset(seed=3)
+    controller.reset(task_env)
+    steps = 0
+    while (action := controller.act(obs, task_env)) is not None:
+        obs, _, terminated, truncated, _ = task_env.step(action)
+        steps += 1
+        assert not (terminated or truncated)
+    assert [link["option"] for link in controller.links] == ["1", "2", "3", "4"]
+    assert controller.links[0]["reached"] and controller.links[1]["reached"]  # drive, raise boom
+    demo_steps = plans[-1].node.end
+    assert steps <= sum(p.spec.step_limit for p in plans) and steps >= demo_steps // 2
+    raw = task_env.base.raw_features()
+    # the chain really did the maneuver: it drove forward and turned the cabin
+    assert raw[task_env.base.features["base_x"]] > 0.3
+    assert abs(raw[task_env.base.features["q_cabin"]]) > 0.2
+
+
+def test_masks_allow_the_option_whose_start_is_nearest(cloned) -> None:
+    library, task_env, _, _ = cloned
+    semi = SemiMdpEnv(task_env, library, max_decisions=8, masking=True, mask_ratio=1.5)
+    obs, _ = semi.reset(seed=4)
+    assert obs.shape == (task_env.observation_space.shape[0] + len(library) + 1,)
+    mask = semi.action_masks()
+    assert mask[0] and not mask.all()
+    obs, reward, terminated, truncated, info = semi.step(0)
+    assert 1 <= info["option_steps"] <= library.entries[0].step_limit
+    assert semi.env_steps == info["option_steps"] and np.isfinite(reward)
+    assert obs[task_env.observation_space.shape[0] + 0] == 1.0  # "option 1 ran last"
+    assert semi.action_masks()[1]  # after driving, raising the boom may start
+
+
+def test_learned_high_level_trains_and_picks_options(cloned) -> None:
+    library, task_env, _, _ = cloned
+    semi = SemiMdpEnv(task_env, library, max_decisions=6, masking=True, mask_ratio=1.5)
+    model, curve = train_high_level(semi, HighLevelConfig(decisions=24, n_steps=12, batch_size=6, n_epochs=2), seed=0)
+    assert semi.env_steps > 0 and curve and all(np.isfinite(r["return"]) for r in curve)
+    controller = LearnedController(library, model, masking=True, mask_ratio=1.5, max_decisions=6)
+    obs, _ = task_env.reset(seed=9)
+    controller.reset(task_env)
+    while (action := controller.act(obs, task_env)) is not None:
+        obs, _, terminated, truncated, _ = task_env.step(action)
+        if terminated or truncated:
+            break
+    assert 1 <= controller.decisions <= 6
+    assert controller.links[0]["option"] == "1"  # only option 1 may start at the task start

@@ -1,0 +1,118 @@
+"""The options backend on a real recorded demo: option envs, training, bad input, reports."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from test_options_demo import make_demo_context  # noqa: E402
+
+from stages.base import StageError  # noqa: E402
+from stages.train.config import OptionsTrainConfig  # noqa: E402
+from stages.train.option_env import OptionEnv  # noqa: E402
+from stages.train.options_backend import OptionJob, OptionsBackend, train_option  # noqa: E402
+
+TINY = {
+    "ppo_steps": 128, "eval_episodes": 3,
+    "hyperparams": {"n_steps": 64, "batch_size": 32, "n_epochs": 2, "log_std_init": -2.0},
+    "bc": {"epochs": 200, "value_warmup_episodes": 1},
+    "chain": {"rounds": 1, "rollouts": 2, "ppo_steps": 64},
+    "high_level": {"decisions": 16, "n_steps": 8, "batch_size": 8, "n_epochs": 2},
+    "baseline": {"n_envs": 1, "hyperparams": {"n_steps": 64, "batch_size": 32, "n_epochs": 2}},
+    "evaluation": {"episodes": 2, "video": False},
+}
+
+
+def plan(tmp_path: Path, **kwargs):
+    config = OptionsTrainConfig.model_validate(TINY)
+    ctx = make_demo_context(tmp_path, config, **kwargs)
+    return config, ctx, OptionsBackend(config).plan(ctx)
+
+
+def test_option_env_pays_progress_ends_on_termination_and_truncates(tmp_path: Path) -> None:
+    config, ctx, (demo, tree, arrays, plans, skipped) = plan(tmp_path)
+    assert [p.node.id for p in plans] == ["1", "2", "3", "4"] and not skipped
+    drive = plans[0]
+    env = OptionEnv(drive.spec, seed=0)
+    obs_a, _ = env.reset(seed=1)
+    obs_b, _ = env.reset(seed=2)
+    obs_a2, _ = env.reset(seed=1)
+    assert np.array_equal(obs_a, obs_a2) and not np.array_equal(obs_a, obs_b)  # seeded noise
+
+    # replaying the demonstration's actions reaches the termination, with positive reward
+    env.reset(seed=1)
+    total, info, steps = 0.0, {}, 0
+    for action in arrays.actions[drive.node.start:drive.node.end + drive.spec.step_limit]:
+        _, reward, terminated, truncated, info = env.step(action)
+        total, steps = total + reward, steps + 1
+        if terminated or truncated:
+            break
+    assert terminated and info["is_success"] and not info["option_failed"]
+    assert steps <= drive.node.end - drive.node.start + 3
+    assert total > drive.spec.success_bonus
+
+    # holding still never gets there: truncated at the node's step limit
+    env.reset(seed=1)
+    for steps in range(1, drive.spec.step_limit + 1):
+        _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and not info["is_success"] and steps == drive.spec.step_limit
+
+
+def test_failed_validation_is_skipped_and_reported(tmp_path: Path) -> None:
+    _, _, (_, _, _, plans, skipped) = plan(tmp_path, failed_leaf="2")
+    assert [p.node.id for p in plans] == ["1", "3", "4"]
+    assert skipped == [{"node_id": "2", "reason": "reward failed validation: test: marked failed"}]
+
+
+def test_leaf_without_reward_stops_the_stage_naming_it(tmp_path: Path) -> None:
+    with pytest.raises(StageError, match=r"leaf node 3 of demo_000 has no reward"):
+        plan(tmp_path, missing_reward="3")
+
+
+def test_same_seed_same_option(tmp_path: Path) -> None:
+    config, ctx, (_, _, _, plans, _) = plan(tmp_path)
+    p = plans[1]
+
+    def job(folder: str) -> OptionJob:
+        return OptionJob(spec=p.spec, config=config.model_dump(), seed=5, out_dir=str(tmp_path / folder),
+                         ppo_steps=64, eval_seeds=[1, 2], selection_seeds=[3, 4],
+                         bc_observations=p.bc_observations, bc_actions=p.bc_actions)
+
+    a, b = train_option(job("a")), train_option(job("b"))
+    assert a["bc_loss"] == b["bc_loss"] and a["curve"] == b["curve"]
+    assert a["final"] == b["final"] and a["env_steps"] == b["env_steps"] > 64
+
+
+@pytest.mark.slow
+def test_options_backend_learns_options_and_reports_everything(tmp_path: Path) -> None:
+    config = OptionsTrainConfig.model_validate(TINY)
+    ctx = make_demo_context(tmp_path, config, failed_leaf="4")
+    out = OptionsBackend(config).run(ctx)
+    m = out.metrics
+    # the cloned-then-tuned options reach their terminations from their start states
+    assert set(m["option_success"]) == {"1", "2", "3"}
+    assert m["option_success_median"] >= 0.5
+    assert set(m["task_success"]) == {"chain", "learned", "ppo"}
+    assert all(0.0 <= v <= 1.0 for v in m["task_success"].values())
+    assert m["options_skipped"][0]["node_id"] == "4"
+    steps = m["env_steps"]
+    assert steps["ppo"] == steps["total"] == steps["options"] + steps["chain_rollouts"] + steps["high_level"]
+    assert steps["options"] >= 3 * 128
+    # per-link success along the chain, measured on the evaluation episodes
+    assert set(m["chain_links"]) == {"1", "2", "3"}
+    updates = out.node_updates["demo_000"]
+    assert updates["4"]["option"]["trained"] is False
+    for node_id in ("1", "2", "3"):
+        option = updates[node_id]["option"]
+        assert option["trained"] and 0.0 <= option["success"] <= 1.0
+        assert option["bc_success"] is not None and option["ppo_success"] is not None
+        assert ctx.abs(option["policy"]).exists() and ctx.abs(option["curve"]).exists()
+    for key in ("option_curves", "high_level", "ppo_policy", "evaluation"):
+        assert ctx.abs(out.artifacts[key]).exists(), key
