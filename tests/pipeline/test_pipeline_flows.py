@@ -94,3 +94,16 @@ def _seeded(job: tuple[int, int]) -> dict:
     from arter_test_backends import seeded_value
 
     return seeded_value(job)
+
+
+@pytest.mark.slow
+def test_dask_runner_uses_an_existing_scheduler_by_address(write_manifest) -> None:
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                      dashboard_address=None) as cluster:
+        path = write_manifest(runner={"kind": "dask", "address": cluster.scheduler_address})
+        before = cluster.scheduler.transition_counter
+        assert record_flow(str(path)) == "ok"
+        assert load_manifest(path).manifest.results.record.data["values"] == [647, 167, 413, 127]
+        assert cluster.scheduler.transition_counter >= before + 4  # the 4 items went through it
