@@ -19,7 +19,7 @@ at ``max_steps`` ("time_limit"). Contacts are checked at the end of each control
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 from env._gl import ensure_headless_renderer, use_headless_gl_by_default
 
@@ -60,7 +60,7 @@ def _body_part(body_name: str) -> str | None:
 class ArterEnv(gym.Env):
     """ARTER on a narrow slab with a box obstacle and a goal beyond it."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(
         self, config: EnvConfig | dict | None = None, render_mode: str | None = None,

@@ -9,7 +9,8 @@ Collision groups (contype/conaffinity bits): the world (slab, box, floor) collid
 every robot geom; the arm's tip (dipper, telescope, shovel) also collides with the machine's
 body, legs and wheels so it cannot pass through them; other robot-robot pairs are off
 (their boxes overlap at the joints by construction). Parent/child pairs are excluded by
-MuJoCo itself; the explicit ``<exclude>`` pairs below are the overlapping ones that remain.
+MuJoCo itself; ``CONTACT_EXCLUDES`` lists the overlapping pairs of colliding groups that
+remain (the telescope slides inside the dipper, right against the boom's tip).
 """
 
 from __future__ import annotations
@@ -59,6 +60,8 @@ WORLD = 'contype="1" conaffinity="0"'
 BODY = 'contype="2" conaffinity="5"'
 ARM_TIP = 'contype="4" conaffinity="3"'
 VISUAL = 'contype="0" conaffinity="0"'
+
+CONTACT_EXCLUDES: tuple[tuple[str, str], ...] = (("boom", "telescope"),)
 
 SLAB_BEHIND_START = 5.0  # m of slab behind the start position
 FLOOR_DEPTH = 3.0  # the floor the robot lands on when it falls off the slab
@@ -207,6 +210,10 @@ def _actuators() -> str:
     return "\n    ".join(lines)
 
 
+def _excludes() -> str:
+    return "\n    ".join(f'<exclude body1="{a}" body2="{b}"/>' for a, b in CONTACT_EXCLUDES)
+
+
 def robot_body_xml() -> str:
     """The ``<body name="chassis">`` subtree (free base, 27 joints)."""
     cx, cy, cz = CHASSIS_HALF
@@ -245,6 +252,9 @@ def robot_xml(timestep: float = 0.005) -> str:
     <geom name="floor" type="plane" size="0 0 1" rgba=".6 .6 .6 1" {WORLD}/>
     {robot_body_xml()}
   </worldbody>
+  <contact>
+    {_excludes()}
+  </contact>
   <actuator>
     {_actuators()}
   </actuator>
@@ -282,6 +292,9 @@ def scene_xml(config: EnvConfig | None = None) -> str:
     <site name="goal" pos="{config.goal_x:.6g} 0 0" size="0.1"/>
     {robot_body_xml().replace(f'pos="0 0 {STANDING_HEIGHT:.6g}"', f'pos="{config.start_x:.6g} 0 {STANDING_HEIGHT:.6g}"', 1)}
   </worldbody>
+  <contact>
+    {_excludes()}
+  </contact>
   <actuator>
     {_actuators()}
   </actuator>

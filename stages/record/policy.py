@@ -30,7 +30,7 @@ def load_policy(path: Path, algorithm: str) -> Any:
         algo_cls = getattr(stable_baselines3, algorithm)
     try:
         return algo_cls.load(str(path), device="cpu")
-    except Exception as exc:  # zip/pickle/format errors of many kinds
+    except Exception as exc:  # noqa: BLE001 (zip, pickle and format errors of many kinds)
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise StageError(f"record: cannot load {path.name} as an SB3 {algorithm} policy: {first}") from None
 

@@ -20,7 +20,13 @@ from stages.types import DemoRecord, SegmentNode
 
 
 def open_env(job: DemoJob) -> Any:
+    import os
+
     from env.arter_env import ArterEnv
+
+    # Mesa's software rasterizer spawns a thread per core; with one worker process per core
+    # those threads only contend, so each worker renders on one (measured ~20 % less CPU).
+    os.environ.setdefault("LP_NUM_THREADS", "1")
 
     env = ArterEnv(job.env_config, render_width=job.video["width"], render_height=job.video["height"],
                    render_shadows=job.video["shadows"])

@@ -103,3 +103,24 @@ def test_wheel_radius_and_wheelbase_match_the_reference(model):
     assert fl[1] - fr[1] == pytest.approx(3.2, abs=0.05)  # HEAP front track
     assert math.isclose(model.geom("front_left_wheel").size[0], 0.63)
     assert np.allclose(fl[2], 0.63, atol=0.01)  # standing on the slab at rest height
+
+
+def _can_collide(m: mujoco.MjModel, a: str, b: str) -> bool:
+    g1, g2 = m.geom(a).id, m.geom(b).id
+    return bool((m.geom_contype[g1] & m.geom_conaffinity[g2]) or (m.geom_contype[g2] & m.geom_conaffinity[g1]))
+
+
+def test_collision_groups(model):
+    # every robot part meets the world
+    for part in ("chassis", "front_left_wheel", "rear_right_leg", "shovel", "boom", "cabin"):
+        assert _can_collide(model, part, "slab") and _can_collide(model, part, "obstacle")
+    # the arm's tip cannot pass through the machine
+    assert _can_collide(model, "shovel", "chassis")
+    assert _can_collide(model, "dipper", "front_left_wheel")
+    # links overlapping at their joints by construction do not collide
+    assert not _can_collide(model, "front_left_wheel", "front_left_leg")
+    assert not _can_collide(model, "chassis", "cabin")
+    assert not _can_collide(model, "slab", "obstacle")
+    excluded = {(model.body(model.exclude_signature[i] >> 16).name, model.body(model.exclude_signature[i] & 0xFFFF).name)
+                for i in range(model.nexclude)}
+    assert excluded == {("boom", "telescope")}
