@@ -104,6 +104,20 @@ class TD3:
 
 # ---------------------------------------------------------------- the two-level agent
 
+def _forward_2d(layers: nn.Sequential, h: torch.Tensor) -> torch.Tensor:
+    """``layers(h)`` for a large 2-D batch with in-place activations (no extra copies)."""
+    for module in layers:
+        if isinstance(module, nn.Linear):
+            h = torch.nn.functional.linear(h, module.weight, module.bias)
+        elif isinstance(module, nn.ReLU):
+            h = h.relu_()
+        elif isinstance(module, nn.Tanh):
+            h = h.tanh_()
+        else:
+            raise TypeError(f"unsupported layer {type(module).__name__}")
+    return h
+
+
 def feature_source(env: Any) -> Any:
     """The env (or the env inside wrappers and task envs) that has ``features`` and
     ``raw_features()``: gymnasium wrappers hold it in ``.env``, the train stage's task envs
@@ -323,8 +337,9 @@ class HiroAgent:
         w_obs, w_goal = first.weight[:, :self.obs_dim], first.weight[:, self.obs_dim:]
         h_obs = batch["seg_obs"].reshape(n * self.c, self.obs_dim) @ w_obs.T
         h_goal = (goals / scale).reshape(n, m * self.c, self.k) @ w_goal.T
-        h = h_goal.view(n, m, self.c, -1) + h_obs.view(n, 1, self.c, -1) + first.bias
-        mu = rest(h.view(n * m * self.c, -1)).view(n, m, self.c, self.act_dim)  # 2-D: ~4x faster
+        h = h_goal.view(n, m, self.c, -1).add_((h_obs + first.bias).view(n, 1, self.c, -1))
+        mu = _forward_2d(rest, h.view(n * m * self.c, -1))  # 2-D matmuls: ~4x faster than 4-D
+        mu = mu.view(n, m, self.c, self.act_dim)
         sq_error = (batch["seg_act"].unsqueeze(1) - mu).pow(2).sum(-1)
         log_likelihood = -0.5 * (sq_error * mask.unsqueeze(1)).sum(-1)
         best = log_likelihood.argmax(1)
