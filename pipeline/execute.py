@@ -76,9 +76,9 @@ def _merge_node_updates(raw: dict[str, Any], stage: str,
         return found
 
     for entry in demos.values():
-        for node in nodes(entry["tree"]).values() if isinstance(entry, dict) and "tree" in entry \
-                else ():
-            node.pop(field, None)
+        if isinstance(entry, dict) and "tree" in entry:
+            for node in nodes(entry["tree"]).values():
+                node.pop(field, None)
     for demo_id, node_map in updates.items():
         if demo_id not in demos or "tree" not in demos[demo_id]:
             raise StageError(f"stage {stage!r}: node_updates names unknown demo {demo_id!r}")
