@@ -7,9 +7,9 @@ transformers backend on a tiny random Idefics3 (prompt with the committed robot
 description and the log summary, 4 frames, 16 new tokens). Each is printed as seconds per
 demo, seconds per node and its ratio to the baseline; ``--json`` prints one JSON object.
 
-The log is a real expert run (MuJoCo, about 5 s to produce, not timed); the video is
-synthetic at the record stage's default size and rate (320x240, one frame per control
-step played at 10 fps, i.e. x2), because clip cost depends on frames and pixels.
+The demonstration is recorded first by the record stage's scripted backend with its
+default video (320x240, one frame per control step played at 10 fps, i.e. x2); recording
+(about 10-20 s: physics and rendering) is not timed.
 
     .venv/bin/python benchmarks/annotate_speed.py [--repeats 3] [--vlm] [--json]
 """
@@ -28,12 +28,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the tests' expert-demo and tiny-VLM builders
 
-from annotate.expert_demo import expert_demo
-from annotate.synthetic import make_context, write_video
+from annotate.expert_demo import annotate_context, record_expert_demos
 
 from stages.annotate.config import KinematicAnnotateConfig, TransformersAnnotateConfig
 from stages.annotate.kinematic import KinematicBackend
 from stages.annotate.robot_description import DESCRIPTION_PATH
+from stages.types import SegmentNode
 
 
 def cpu_seconds() -> float:
@@ -66,15 +66,11 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
-    log, truth, _ = expert_demo(0)
-    nodes = sum(1 for _ in truth.walk())
     folder = Path(tempfile.mkdtemp(prefix="annotate_bench_"))
-    ctx_base = make_context(folder / "base", None, video=False, logs=[(log, truth)])
-    video_dir = folder / "video"
-    ctx_video = make_context(video_dir, None, video=False, logs=[(log, truth)])
-    demo = ctx_video.results["record"]["data"]["demos"][0]
-    write_video(video_dir / "run" / "record" / "demo_000.mp4", len(log) + 1, fps=10.0, size=(320, 240))
-    demo["video"] = "run/record/demo_000.mp4"
+    record = record_expert_demos(folder, demos=1, video=True)
+    demo = record["data"]["demos"][0]
+    nodes = sum(1 for _ in SegmentNode.model_validate(demo["ground_truth"]).walk())
+    ctx = annotate_context(folder, None, record)
 
     def kinematic(ctx, **clips) -> Callable[[], object]:
         config = KinematicAnnotateConfig(clips=clips)
@@ -82,9 +78,9 @@ def main() -> None:
         return lambda: KinematicBackend(config).run(ctx)
 
     cases: dict[str, Callable[[], object]] = {
-        "kinematic, no clips (baseline)": kinematic(ctx_base, enabled=False),
-        "kinematic, clips to depth 1": kinematic(ctx_video, max_depth=1),
-        "kinematic, clips for every node": kinematic(ctx_video),
+        "kinematic, no clips (baseline)": kinematic(ctx, enabled=False),
+        "kinematic, clips to depth 1": kinematic(ctx, max_depth=1),
+        "kinematic, clips for every node": kinematic(ctx),
     }
     if args.vlm:
         from annotate.tiny_vlm import build_tiny_vlm
@@ -95,8 +91,7 @@ def main() -> None:
         model = build_tiny_vlm(folder / "tiny-idefics3", corpus)
         config = TransformersAnnotateConfig(model_path=str(model), num_frames=4, max_new_tokens=16,
                                             clips={"enabled": False})
-        ctx_video.config = config
-        cases["transformers, tiny Idefics3, no clips"] = lambda: TransformersBackend(config).run(ctx_video)
+        cases["transformers, tiny Idefics3, no clips"] = lambda: TransformersBackend(config).run(ctx)
 
     rows = {}
     for name, fn in cases.items():
@@ -108,9 +103,9 @@ def main() -> None:
     for row in rows.values():
         row["ratio_to_baseline"] = round(row["seconds_per_demo"] / baseline, 2)
     if args.json:
-        print(json.dumps({"nodes": nodes, "steps": len(log), "results": rows}))
+        print(json.dumps({"nodes": nodes, "steps": demo["steps"], "results": rows}))
         return
-    print(f"one expert demo: {len(log)} steps, {nodes} nodes")
+    print(f"one expert demo: {demo['steps']} steps, {nodes} nodes")
     print(f"{'case':42s} {'s/demo':>8s} {'cpu s':>8s} {'s/node':>9s} {'x base':>7s} {'parts':>7s}")
     for name, row in rows.items():
         print(f"{name:42s} {row['seconds_per_demo']:8.3f} {row['cpu_seconds_per_demo']:8.3f} "

@@ -1,40 +1,43 @@
-"""A demonstration of the scripted stepping expert as the annotate stage reads it.
+"""The scripted expert's demonstrations, recorded by the record stage, for the annotate stage.
 
-This logs what the record stage logs (stages/record/recording.py): row t holds the raw
-named features of state s_t and the action a_t applied from it, t = 0..T-1, plus the
-expert's ground-truth tree; no video (the kinematic backend reads only the log).
+:func:`record_expert_demos` runs the record stage's ``scripted`` backend (MuJoCo ARTER and
+the stepping expert) into a folder and returns its result as the pipeline stores it;
+:func:`annotate_context` builds the annotate stage's context over it, with the expert's
+ground-truth trees standing in for the segment stage's trees.
 """
 
 from __future__ import annotations
 
-import numpy as np
-import pandas as pd
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
-from env.arter_env import ArterEnv
 from env.config import EnvConfig
-from env.expert.stepping import SteppingExpert
-from stages.types import SegmentNode
+from stages.base import StageContext
 
 
-def expert_demo(seed: int = 0, config: EnvConfig | None = None,
-                **expert_kwargs) -> tuple[pd.DataFrame, SegmentNode, bool]:
-    env = ArterEnv(config or EnvConfig())
-    try:
-        env.reset(seed=seed)
-        rows = [env.raw_features()]
-        actions: list[np.ndarray] = []
+def record_expert_demos(folder: Path, demos: int = 2, video: bool = False,
+                        heights: list[float] | None = None,
+                        env: EnvConfig | None = None) -> dict[str, Any]:
+    """results.record of ``demos`` scripted demonstrations written under ``folder``/run."""
+    from stages.record.config import ScriptedRecordConfig
+    from stages.record.scripted import ScriptedRecordBackend
 
-        def on_step(action: np.ndarray, info: dict) -> None:
-            actions.append(np.asarray(action, dtype=float))
-            rows.append(env.raw_features())
+    env = env or EnvConfig()
+    config = ScriptedRecordConfig(demos=demos, obstacle_heights=heights,
+                                  video={"enabled": video, "sheet_frames": 0})
+    ctx = StageContext(stage="record", config=config, manifest=SimpleNamespace(env=env),
+                       manifest_dir=folder, run_dir=folder / "run", seed=0, log=lambda m: None)
+    out = ScriptedRecordBackend(config).run(ctx)
+    return {"status": "ok", "data": out.data, "metrics": out.metrics}
 
-        result = SteppingExpert(env, rng=np.random.default_rng(seed), **expert_kwargs).run(on_step)
-        log = pd.DataFrame(np.array(rows[:-1]), columns=env.feature_names)
-        acts = np.vstack(actions)
-        for i, name in enumerate(env.action_names):
-            log[name] = acts[:, i]
-        log.insert(0, "time", np.arange(len(log)) * env.config.control_dt)
-        log.insert(0, "step", np.arange(len(log)))
-        return log, SegmentNode.model_validate(result.tree), result.success
-    finally:
-        env.close()
+
+def annotate_context(folder: Path, config: Any, record: dict[str, Any],
+                     env: EnvConfig | None = None) -> StageContext:
+    """The annotate stage's context over recorded demos, segmented by their ground truth."""
+    trees = {d["demo_id"]: {"tree": d["ground_truth"]} for d in record["data"]["demos"]}
+    return StageContext(
+        stage="annotate", config=config, manifest=SimpleNamespace(env=env or EnvConfig()),
+        manifest_dir=folder, run_dir=folder / "run", seed=0, log=lambda m: None,
+        results={"record": record, "segment": {"status": "ok", "data": {"demos": trees}}},
+    )

@@ -1,5 +1,8 @@
 """Acceptance on the scripted expert's demonstrations (MuJoCo ARTER, ground-truth trees).
 
+The demonstrations come from the record stage's ``scripted`` backend (its default command
+and timing noise, two obstacle heights), so the logs are the ones the pipeline annotates.
+
 The kinematic annotation of each ground-truth leaf must name the parts the expert's ground
 truth says moved (every true part named, at most one more) for at least 90 % of leaves,
 and describe the base motion of the phases whose motion the script fixes: driving phases
@@ -13,9 +16,9 @@ import pytest
 
 from stages.annotate.config import KinematicAnnotateConfig
 from stages.annotate.kinematic import KinematicBackend
+from stages.types import SegmentNode
 
-from .expert_demo import expert_demo
-from .synthetic import make_context
+from .expert_demo import annotate_context, record_expert_demos
 
 #: leaf id -> what its record must show
 EXPECTED_MOTION = {
@@ -34,30 +37,28 @@ EXPECTED_WHEELS = {  # leaf id -> (record key, wheels)
 
 @pytest.fixture(scope="module")
 def expert_run(tmp_path_factory):
-    # Two demos with the record stage's kind of noise (commands and timing).
-    logs = []
-    for seed in (0, 1):
-        log, truth, success = expert_demo(seed, command_noise=0.05, timing_noise=0.1)
-        assert success
-        logs.append((log, truth))
+    folder = tmp_path_factory.mktemp("expert")
+    record = record_expert_demos(folder, demos=2, heights=[0.8, 1.0])
+    assert record["metrics"]["success"] == 2
     config = KinematicAnnotateConfig(clips={"enabled": False})  # the committed description
-    ctx = make_context(tmp_path_factory.mktemp("expert"), config, video=False, logs=logs)
-    return logs, KinematicBackend(config).run(ctx)
+    out = KinematicBackend(config).run(annotate_context(folder, config, record))
+    truths = [SegmentNode.model_validate(d["ground_truth"]) for d in record["data"]["demos"]]
+    return truths, out
 
 
 @pytest.mark.slow
 def test_named_parts_match_the_ground_truth_for_90_percent_of_leaves(expert_run) -> None:
-    logs, out = expert_run
-    leaves = sum(len(truth.leaves()) for _, truth in logs)
+    truths, out = expert_run
+    leaves = sum(len(truth.leaves()) for truth in truths)
     assert out.metrics["leaves"] == leaves >= 40
     assert out.metrics["parts_match"] >= 0.9 * leaves, out.metrics
 
 
 @pytest.mark.slow
 def test_base_motion_and_wheel_events_follow_the_script(expert_run) -> None:
-    logs, out = expert_run
+    truths, out = expert_run
     checks, wrong = 0, []
-    for index, (_, truth) in enumerate(logs):
+    for index, truth in enumerate(truths):
         updates = out.node_updates[f"demo_{index:03d}"]
         for leaf in truth.leaves():
             record = updates[leaf.id]["annotation"]["record"]
@@ -77,8 +78,8 @@ def test_base_motion_and_wheel_events_follow_the_script(expert_run) -> None:
 
 @pytest.mark.slow
 def test_every_node_of_the_expert_tree_is_described(expert_run) -> None:
-    logs, out = expert_run
-    for index, (_, truth) in enumerate(logs):
+    truths, out = expert_run
+    for index, truth in enumerate(truths):
         updates = out.node_updates[f"demo_{index:03d}"]
         assert set(updates) == {n.id for n in truth.walk()}
         root = updates["0"]["annotation"]
