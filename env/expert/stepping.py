@@ -56,8 +56,8 @@ WHEEL_MOVED_THRESHOLD = 1.0  # rad of wheel rotation
 class ExpertSettings:
     """Tunable figures of the maneuver (m, m/s, rad, s)."""
 
-    front_high: float = 0.5  # front stabilizer angle of the high stance
-    rear_extender_high: float = 0.3  # rear extender out in the high stance (retracted to lift)
+    front_high: float = 0.75  # front stabilizer angle of the high stance (chassis about 2.2 m)
+    rear_extender_high: float = 0.45  # rear extender out in the high stance (retracted to lift)
     front_lift: float = -0.32  # front stabilizer angle with the front wheels lifted
     rear_lift: float = 0.26  # rear stabilizer angle with the rear wheels lifted
     stance_rate: float = 0.25  # rad/s of the stabilizers
