@@ -8,9 +8,11 @@ import pytest
 
 from env.joints import ALL_JOINTS
 from stages.annotate.robot_description import (
+    DEFAULT_SOURCE,
     DESCRIPTION_PATH,
-    default_mjcf,
+    default_model_xml,
     generate,
+    generate_from_xml,
     main,
     read_joint_limits,
 )
@@ -45,8 +47,8 @@ def read_joint_limits_from_text(tmp_path, text):
 
 
 def test_committed_description_is_up_to_date_with_the_model() -> None:
-    """Fails when env/assets changed: rerun `python -m stages.annotate.robot_description`."""
-    fresh = generate(default_mjcf(), default_mjcf().relative_to(DESCRIPTION_PATH.parents[1]).as_posix())
+    """Fails when the env's model changed: rerun `python -m stages.annotate.robot_description`."""
+    fresh = generate_from_xml(default_model_xml(), DEFAULT_SOURCE)
     assert DESCRIPTION_PATH.read_text(encoding="utf-8") == fresh
     assert main(["--check"]) == 0
     limits = read_joint_limits(DESCRIPTION_PATH)
@@ -73,5 +75,7 @@ def test_bad_model_files_are_one_line_errors(tmp_path) -> None:
     broken.write_text("<mujoco><worldbody><bogus/></worldbody></mujoco>")
     with pytest.raises(StageError, match="cannot compile MJCF"):
         generate(broken)
+    with pytest.raises(StageError, match="cannot compile MJCF from text"):
+        generate_from_xml("<mujoco><bogus/></mujoco>", "text")
     with pytest.raises(StageError, match="robot description not found"):
         read_joint_limits(tmp_path / "missing.urdf")
