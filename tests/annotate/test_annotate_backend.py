@@ -128,3 +128,26 @@ def test_bad_inputs_are_one_line_stage_errors(tmp_path, synthetic_description) -
     log.write_text(log.read_text().replace("base_vx", "base_speed"))
     with pytest.raises(StageError, match="log has no column 'base_vx'"):
         KinematicBackend(config).run(ctx)
+
+
+def test_demos_are_annotated_in_worker_processes(tmp_path, synthetic_description) -> None:
+    """The per-demo job and its function pickle, as the process and Dask runners need."""
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+
+    from stages.annotate import kinematic, vlm
+    from stages.annotate.inputs import demo_jobs
+
+    config = KinematicAnnotateConfig(robot_description=str(synthetic_description),
+                                     clips={"enabled": False})
+    ctx = make_context(tmp_path, config, demos=2, video=False)
+    job = demo_jobs(ctx, config)[0][0]
+    assert pickle.loads(pickle.dumps(job)) == job
+    assert pickle.loads(pickle.dumps(vlm.annotate_demo)) is vlm.annotate_demo
+
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        ctx.map = lambda fn, items: list(pool.map(fn, items))
+        out = kinematic.KinematicBackend(config).run(ctx)
+    assert out.metrics["demos"] == 2 and out.metrics["parts_match"] == 14
+    serial = kinematic.KinematicBackend(config).run(make_context(tmp_path / "s", config, video=False))
+    assert out.node_updates["demo_000"] == serial.node_updates["demo_000"]
