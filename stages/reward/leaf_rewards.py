@@ -107,6 +107,8 @@ def reward_leaf(
                     fallback=False, source=origin)
         return node
     node["candidates"] = candidates
+    if leaf.prompt_hash:
+        origin = {**origin, "prompt_hash": leaf.prompt_hash}
     if passing:
         best = max(passing, key=lambda c: c["advantage"])
         node.update(expression=best["expression"], features=best["features_used"],

@@ -136,7 +136,9 @@ class TransformersRewardBackend:
         folder, gguf_file, label = resolve_model(config.model, config.gguf_file, ctx.manifest_dir)
         ctx.log(f"reward[transformers]: loading {label}")
         generator = TextGenerator(folder, gguf_file, threads=config.threads)
-        origin = {"backend": self.name, "model": label, "prompt_hash": template_hash(template)}
+        # prompt_hash: of each leaf's rendered prompt (set per leaf); template_hash: of the file
+        origin = {"backend": self.name, "model": label, "prompt_hash": None,
+                  "template_hash": template_hash(template)}
         n = 0
         for task in tasks:
             task.source = origin
@@ -147,6 +149,7 @@ class TransformersRewardBackend:
                                            max_new_tokens=config.max_new_tokens,
                                            temperature=config.temperature, top_p=config.top_p)
                 leaf.candidates = [self._candidate(a, names, groups) for a in answers]
+                leaf.prompt_hash = template_hash(prompt)
                 n += 1
                 ctx.log(f"reward[transformers]: {task.demo_id} node {leaf.node_id}: "
                         f"{sum(1 for c in leaf.candidates if c['expression'])}/{len(answers)} "

@@ -93,7 +93,7 @@ def load_template(path: str | Path) -> str:
 
 
 def template_hash(template: str) -> str:
-    """The ``prompt_hash`` stored with every reward: sha256 of the template, 16 hex digits."""
+    """sha256 of a template or rendered prompt, 16 hex digits (``source.prompt_hash``)."""
     return hashlib.sha256(template.encode()).hexdigest()[:16]
 
 

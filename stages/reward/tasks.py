@@ -29,6 +29,7 @@ class LeafTask:
     sibling_annotations: list[tuple[str, str]] = field(default_factory=list)  # (id, text)
     label: str | None = None
     candidates: list[dict[str, Any]] = field(default_factory=list)  # LLM answers, if any
+    prompt_hash: str | None = None  # of the rendered prompt the LLM saw for this leaf
 
 
 @dataclass
