@@ -65,6 +65,7 @@ class ExpertSettings:
     advance_speed: float = 0.3  # driving with a wheel pair lifted
     accel: float = 0.25  # m/s^2
     stop_gap: float = 0.3  # wheel tread to box face when stopping before it
+    rear_gap_per_height: float = 1.0  # extra rear gap per m of box height above 1 m
     shovel_gap: float = 0.35  # shovel plate edge to the box face
     landing_margin: float = 0.45  # tread past the box far face at landing
     push_depth_rate: float = 0.06  # m/s the wrist target sinks while pushing
@@ -302,9 +303,13 @@ class SteppingExpert:
         return dx - WHEEL_RADIUS - self.s.stop_gap
 
     def rear_gap(self) -> float:
+        """Distance left until the rear treads stop before the box with the box under the
+        belly. The rear legs slope down over the box there, so a taller box needs a wider
+        gap (measured: the upper rear leg touched a 1.3 m box at the 0.3 m gap)."""
         f = self.env.features
         dx = self.env.raw_features()[f["obstacle_dx_rear"]]
-        return dx - WHEEL_RADIUS - self.s.stop_gap
+        gap = self.s.stop_gap + self.s.rear_gap_per_height * max(0.0, self.box_h - 1.0)
+        return dx - WHEEL_RADIUS - gap
 
     def p_stop(self) -> Iterator[None]:
         self.drive(0.0)
