@@ -14,7 +14,7 @@ import argparse
 import json
 import os
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -41,11 +41,11 @@ CASES: list[tuple[str, Callable[[np.ndarray, np.ndarray], np.ndarray]]] = [
     ("sum(wheel_speeds)", lambda f, p: f[:, WHEELS].sum(axis=1)),
     ("base_x - prev_base_x - 0.1*abs(base_pitch)",
      lambda f, p: c(f, "base_x") - c(p, "base_x") - 0.1 * np.abs(c(f, "base_pitch"))),
-    ("3.1*(abs(prev_q_boom - 0.42) - abs(q_boom - 0.42)) + 2.7*(abs(prev_q_dipper + 1.1) - "
-     "abs(q_dipper + 1.1)) + 9.5*(abs(prev_shovel_h - 0.3) - abs(shovel_h - 0.3)) - "
-     "0.05*(abs(base_wx) + abs(base_wy))", demo_style),
-    ("(1 if base_z > 1.0 and abs(base_roll) < 0.2 else -1) + tanh(base_vx) + "
-     "clip(shovel_h, 0, 1)**2 + max(wheel_clearances)",
+    (("3.1*(abs(prev_q_boom - 0.42) - abs(q_boom - 0.42)) + 2.7*(abs(prev_q_dipper + 1.1) - "
+      "abs(q_dipper + 1.1)) + 9.5*(abs(prev_shovel_h - 0.3) - abs(shovel_h - 0.3)) - "
+      "0.05*(abs(base_wx) + abs(base_wy))"), demo_style),
+    (("(1 if base_z > 1.0 and abs(base_roll) < 0.2 else -1) + tanh(base_vx) + "
+      "clip(shovel_h, 0, 1)**2 + max(wheel_clearances)"),
      lambda f, p: (np.where((c(f, "base_z") > 1.0) & (np.abs(c(f, "base_roll")) < 0.2), 1.0, -1.0)
                    + np.tanh(c(f, "base_vx")) + np.clip(c(f, "shovel_h"), 0, 1) ** 2
                    + f[:, [IDX[n] for n in feature_groups()["wheel_clearances"]]].max(axis=1))),
@@ -74,7 +74,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core
     rng = np.random.default_rng(0)
     frames = rng.normal(size=(args.frames, len(NAMES)))
     prev = np.concatenate([frames[:1], frames[:-1]])
@@ -82,8 +82,8 @@ def main() -> None:
     for text, hand in CASES:
         expr = compile_expression(text)
         np.testing.assert_allclose(expr(frames, prev), hand(frames, prev), rtol=1e-12, atol=1e-12)
-        compiled_s, numpy_s = best_times(lambda: expr(frames, prev), lambda: hand(frames, prev),
-                                         args.repeats)
+        compiled_s, numpy_s = best_times(lambda e=expr: e(frames, prev),
+                                         lambda h=hand: h(frames, prev), args.repeats)
         rows.append({
             "expression": text if len(text) < 60 else text[:57] + "...",
             "terms": expr.terms,

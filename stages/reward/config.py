@@ -91,7 +91,7 @@ class TransformersRewardConfig(BaseModel):
     validation: ValidationSettings = Field(default_factory=ValidationSettings)
 
     @model_validator(mode="after")
-    def _check(self) -> "TransformersRewardConfig":
+    def _check(self) -> TransformersRewardConfig:
         if not self.model.strip():
             raise ValueError("model: empty path")
         return self

@@ -14,8 +14,9 @@ radians compare), and writes three things in the safe expression language:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -118,9 +119,9 @@ def rank_changes(
         if not is_configuration_feature(name):
             continue
         joint = name[2:] if name.startswith("q_") else None
-        if commands is not None and joint in commands:
-            if np.abs(commands[joint][start:end]).max(initial=0.0) < COMMAND_FLOOR:
-                continue
+        if (commands is not None and joint in commands
+                and np.abs(commands[joint][start:end]).max(initial=0.0) < COMMAND_FLOOR):
+            continue
         delta = float(seg[-1, i] - seg[0, i])
         path = float(np.abs(np.diff(seg[:, i])).sum())
         if abs(delta) < NOISE_FLOOR or abs(delta) < MIN_DIRECTEDNESS * path:

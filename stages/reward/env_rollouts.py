@@ -49,7 +49,7 @@ class EnvRollouts:
         self.action_dim = int(self.env.action_space.shape[0])
 
     @classmethod
-    def from_npz(cls, env_config: EnvConfig, npz_path: str | Path | None) -> "EnvRollouts":
+    def from_npz(cls, env_config: EnvConfig, npz_path: str | Path | None) -> EnvRollouts:
         """Rollouts in the demo's own scene: its stored env config wins over the manifest's
         (the record stage varies the obstacle height per demo)."""
         states, recorded = load_states(npz_path)

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import ast
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -379,7 +379,7 @@ class _Compiler:
 
 
 def _strip_prev(name: str) -> str:
-    return name[len(PREV_PREFIX):] if name.startswith(PREV_PREFIX) else name
+    return name.removeprefix(PREV_PREFIX)
 
 
 def _constant_number(node: ast.AST) -> float | None:

@@ -18,10 +18,10 @@ from __future__ import annotations
 import ast
 import hashlib
 import re
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
-from env.joints import ALL_JOINTS, PRISMATIC_JOINTS, WHEEL_JOINTS
+from env.joints import PRISMATIC_JOINTS
 from stages.reward.expression import FUNCTIONS, REDUCERS, ExpressionError, compile_expression
 from stages.reward.tasks import LeafTask
 
@@ -134,8 +134,8 @@ def build_prompt(template: str, leaf: LeafTask, robot_description: str, glossary
 
 # -- extraction -------------------------------------------------------------------------------
 
-_FENCE = re.compile(r"```[a-zA-Z]*\n?(.*?)(?:```|$)", re.S)
-_ASSIGNED = re.compile(r"^\s*(?:(?:reward|r|R)\s*=|return\s)\s*(.+)$", re.M)
+_FENCE = re.compile(r"```[a-zA-Z]*\n?(.*?)(?:```|$)", re.DOTALL)
+_ASSIGNED = re.compile(r"^\s*(?:(?:reward|r|R)\s*=|return\s)\s*(.+)$", re.MULTILINE)
 _INLINE = re.compile(r"`([^`\n]+)`")
 _NAMESPACES = {"np", "numpy", "math", "torch"}
 _FUNCTION_ALIASES = {"fabs": "abs", "absolute": "abs", "minimum": "min", "maximum": "max"}
@@ -186,11 +186,7 @@ def _from_code(code: str, names: set[str]) -> list[str]:
     for stmt in module.body:
         if isinstance(stmt, ast.FunctionDef):
             found.extend(_returns_of(stmt, names))
-        elif isinstance(stmt, ast.Assign) and len(stmt.targets) == 1:
-            found.append(_render(stmt.value, names, {}))
-        elif isinstance(stmt, ast.Expr) and not isinstance(stmt.value, ast.Constant):
-            found.append(_render(stmt.value, names, {}))
-        elif isinstance(stmt, ast.Return) and stmt.value is not None:
+        elif isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 or isinstance(stmt, ast.Expr) and not isinstance(stmt.value, ast.Constant) or isinstance(stmt, ast.Return) and stmt.value is not None:
             found.append(_render(stmt.value, names, {}))
     return [f for f in found if f]
 

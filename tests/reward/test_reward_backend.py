@@ -2,66 +2,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from types import SimpleNamespace
-
-import numpy as np
 import pytest
 
-import stages.reward.leaf_rewards as leaf_rewards
-from env.config import EnvConfig
-from stages.base import StageContext, StageError, load_backend
+from stages.base import StageError, load_backend
 from stages.reward import BACKENDS, CONFIGS, DEFAULT_BACKEND
 from stages.reward.config import DemoRewardConfig
 from stages.reward.expression import compile_expression
-from stages.types import DemoRecord, SegmentNode
 
-from .fakes import FakeRollouts, demo_frames, write_log
-
-
-def tree_of(bounds: list[tuple[int, int]], dt: float = 0.2) -> SegmentNode:
-    def node(node_id: str, start: int, end: int, **kw) -> SegmentNode:
-        return SegmentNode(id=node_id, start=start, end=end, t_start=start * dt, t_end=end * dt, **kw)
-
-    leaves = [node(f"1.{i + 1}", s, e, annotation={"text": f"phase {i + 1}"})
-              for i, (s, e) in enumerate(bounds)]
-    first = node("1", bounds[0][0], bounds[-1][1], children=leaves)
-    return node("0", bounds[0][0], bounds[-1][1], children=[first])
-
-
-def make_context(tmp_path: Path, config, n_demos: int = 2) -> StageContext:
-    record_dir = tmp_path / "run" / "record"
-    record_dir.mkdir(parents=True)
-    demos, trees = [], {}
-    for d in range(n_demos):
-        frames, actions, bounds = demo_frames(seed=d)
-        demo_id = f"demo_{d:03d}"
-        write_log(record_dir / f"{demo_id}.csv", frames, actions)
-        np.savez_compressed(record_dir / f"{demo_id}.npz", states=frames)
-        demos.append(DemoRecord(
-            demo_id=demo_id, seed=d, csv=f"run/record/{demo_id}.csv",
-            npz=f"run/record/{demo_id}.npz", steps=len(actions), duration_s=len(actions) * 0.2,
-            control_dt=0.2, obstacle_height=0.8, success=True, reason="goal",
-        ).model_dump())
-        trees[demo_id] = {"tree": tree_of(bounds).model_dump()}
-    return StageContext(
-        stage="reward", config=config, manifest=SimpleNamespace(env=EnvConfig()),
-        manifest_dir=tmp_path, run_dir=tmp_path / "run", seed=0,
-        results={"record": {"status": "ok", "data": {"demos": demos}},
-                 "segment": {"status": "ok", "data": {"demos": trees}}},
-        log=lambda message: None,
-    )
-
-
-@pytest.fixture()
-def fake_env(monkeypatch):
-    def open_fake(env_config, npz_path, settings):
-        if not settings.use_env:
-            return None
-        with np.load(npz_path) as data:
-            return FakeRollouts(data["states"])
-
-    monkeypatch.setattr(leaf_rewards, "open_rollouts", open_fake)
+from .fakes import make_context
 
 
 def test_registry_declares_both_backends():

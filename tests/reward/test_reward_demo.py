@@ -9,6 +9,7 @@ from stages.reward.config import DemoRewardConfig, ValidationSettings
 from stages.reward.derive import derive_reward, rank_changes, segment_frames
 from stages.reward.expression import compile_expression
 from stages.reward.validation import Baselines, make_baselines, validate_reward
+
 from .fakes import NAMES, FakeRollouts, demo_frames
 
 

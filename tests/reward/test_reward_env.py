@@ -40,6 +40,7 @@ def drive_demo(tmp_path_factory):
 def test_rollouts_start_from_the_saved_state_in_the_demos_own_scene(drive_demo):
     frames, npz, _ = drive_demo
     states, recorded = load_states(npz)
+    assert len(states) == len(frames)
     assert recorded["obstacle"]["height"] == 0.7
     source = EnvRollouts.from_npz(EnvConfig(), npz)  # the manifest's 0.8 m box is overridden
     try:

@@ -7,12 +7,11 @@ from pathlib import Path
 
 import pytest
 
-import stages.reward.llm_backend as llm_backend
 from stages.base import StageError, load_backend
-from stages.reward import BACKENDS
+from stages.reward import BACKENDS, llm_backend
 from stages.reward.config import TransformersRewardConfig
 
-from .test_reward_backend import fake_env, make_context  # noqa: F401  (fixture)
+from .fakes import make_context
 
 
 class ScriptedGenerator:
