@@ -12,7 +12,7 @@ from stages.annotate.robot_description import DESCRIPTION_PATH
 from stages.base import StageError
 
 from .synthetic import make_context
-from .tiny_vlm import build_tiny_vlm
+from .tiny_vlm import build_tiny_llava, build_tiny_vlm
 
 TEMPLATE = Path(__file__).resolve().parents[2] / "prompts" / "annotate.txt"
 
@@ -84,6 +84,21 @@ def test_backend_end_to_end_on_a_tiny_model(tmp_path, tiny_vlm, synthetic_descri
     tree["children"] = []
     again = annotate_demo(demo_jobs(ctx, config)[0][0])["annotations"]["0"]
     assert again["raw"] == updates["0"]["annotation"]["raw"]
+
+
+@pytest.mark.slow
+def test_backend_runs_another_architecture_through_the_auto_classes(tmp_path, synthetic_description) -> None:
+    from stages.annotate.vlm import TransformersBackend
+
+    corpus = [synthetic_description.read_text(), TEMPLATE.read_text()] * 3
+    model = build_tiny_llava(tmp_path / "tiny-llava", corpus)
+    config = TransformersAnnotateConfig(
+        model_path=str(model), robot_description=str(synthetic_description), num_frames=3,
+        max_new_tokens=4, include_kinematic=False, clips={"enabled": False})
+    ctx = make_context(tmp_path, config, tree_depth=0)  # the root alone: one generation
+    node = TransformersBackend(config).run(ctx).node_updates["demo_000"]["0"]["annotation"]
+    assert node["model_type"] == "llava" and node["frames"] == 3
+    assert node["log_summary"] is None and isinstance(node["raw"], str)
 
 
 def test_missing_model_path_is_a_one_line_error_naming_it(tmp_path, synthetic_description) -> None:
