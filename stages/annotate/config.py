@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 
 class ClipConfig(BaseModel):
@@ -59,7 +59,7 @@ class Thresholds(BaseModel):
 
     @field_validator("wheel_lifted")
     @classmethod
-    def _lift_above_contact(cls, value: float, info) -> float:
+    def _lift_above_contact(cls, value: float, info: ValidationInfo) -> float:
         contact = info.data.get("wheel_contact", 0.0)
         if value <= contact:
             raise ValueError(f"wheel_lifted ({value}) must exceed wheel_contact ({contact})")

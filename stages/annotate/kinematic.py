@@ -10,6 +10,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import pandas as pd
+
 from stages.annotate.clips import DemoVideo
 from stages.annotate.config import KinematicAnnotateConfig, Thresholds
 from stages.annotate.inputs import DemoJob, load_log
@@ -21,7 +23,7 @@ from stages.base import StageContext, StageOutput
 from stages.types import SegmentNode
 
 
-def kinematic_annotation(log, node: SegmentNode, limits: dict[str, JointLimit],
+def kinematic_annotation(log: pd.DataFrame, node: SegmentNode, limits: dict[str, JointLimit],
                          thresholds: Thresholds, obstacle_depth: float) -> dict[str, Any]:
     """The kinematic annotation of one node of a demo whose log is ``log``."""
     record = describe_rows(segment_rows(log, node.start, node.end), limits, thresholds,

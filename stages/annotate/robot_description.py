@@ -16,11 +16,16 @@ from __future__ import annotations
 import argparse
 import sys
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from env.joints import ALL_JOINTS, part_of
 from stages.annotate.kinematics import JointLimit
 from stages.base import StageError
+
+if TYPE_CHECKING:  # mujoco is imported only when generating
+    import mujoco
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DESCRIPTION_PATH = REPO_ROOT / "prompts" / "robot_description.urdf"
@@ -42,11 +47,11 @@ def _num(value: float) -> str:
     return "0" if text in ("-0", "0") else text
 
 
-def _vec(values) -> str:
+def _vec(values: Iterable[float]) -> str:
     return " ".join(_num(float(v)) for v in values)
 
 
-def _actuator_figures(model, joint_id: int) -> tuple[float | None, float | None]:
+def _actuator_figures(model: mujoco.MjModel, joint_id: int) -> tuple[float | None, float | None]:
     """(speed limit, force limit) of the actuators driving a joint, where the model says.
 
     Velocity-type actuators (bias on qvel only) and integrated-velocity ones (integrator
@@ -97,7 +102,7 @@ def generate_from_xml(xml: str, source_label: str) -> str:
     return _describe(model, ET.fromstring(xml).get("model"), source_label)
 
 
-def _describe(model, model_name: str | None, source_label: str) -> str:
+def _describe(model: mujoco.MjModel, model_name: str | None, source_label: str) -> str:
     import mujoco
 
     free = [j for j in range(model.njnt) if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE)]
@@ -105,7 +110,7 @@ def _describe(model, model_name: str | None, source_label: str) -> str:
         raise StageError(f"MJCF {source_label} has no free joint: which body is the robot?")
     base = int(model.jnt_bodyid[free[0]])
 
-    def name_of(kind, idx: int) -> str:
+    def name_of(kind: mujoco.mjtObj, idx: int) -> str:
         return mujoco.mj_id2name(model, kind, idx) or f"body{idx}"
 
     bodies = [base]

@@ -12,6 +12,7 @@ checkpoint takes.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 SPECIAL = ["<|endoftext|>", "<|im_start|>", "<end_of_utterance>", "<fake_token_around_image>",
            "<image>", "<global-img>"]
@@ -23,7 +24,7 @@ CHAT_TEMPLATE = (
 )
 
 
-def _tokenizer(corpus: list[str], special: list[str], eos: str):  # noqa: ANN202
+def _tokenizer(corpus: list[str], special: list[str], eos: str) -> Any:
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
@@ -36,7 +37,7 @@ def _tokenizer(corpus: list[str], special: list[str], eos: str):  # noqa: ANN202
                                    pad_token="<|endoftext|>")
 
 
-def _text_config(tokenizer, eos: str) -> dict:  # noqa: ANN001
+def _text_config(tokenizer: Any, eos: str) -> dict[str, Any]:
     return {"model_type": "llama", "vocab_size": len(tokenizer), "hidden_size": 32,
             "intermediate_size": 64, "num_hidden_layers": 2, "num_attention_heads": 2,
             "num_key_value_heads": 1, "max_position_embeddings": 16384,
@@ -45,7 +46,7 @@ def _text_config(tokenizer, eos: str) -> dict:  # noqa: ANN001
             "pad_token_id": tokenizer.convert_tokens_to_ids("<|endoftext|>")}
 
 
-def _save(model, processor, folder: Path, eos_id: int, pad_id: int) -> Path:  # noqa: ANN001
+def _save(model: Any, processor: Any, folder: Path, eos_id: int, pad_id: int) -> Path:
     model.generation_config.eos_token_id = eos_id
     model.generation_config.pad_token_id = pad_id
     folder.mkdir(parents=True, exist_ok=True)
