@@ -14,6 +14,7 @@ import numpy as np
 
 from env.config import EnvConfig
 from env.features import feature_groups, feature_names
+from stages.base import StageError
 from stages.reward.config import DemoRewardConfig, TransformersRewardConfig, ValidationSettings
 from stages.reward.derive import derive_reward, segment_frames
 from stages.reward.expression import ExpressionError, compile_expression
@@ -131,6 +132,10 @@ def reward_demo(task: DemoTask) -> dict[str, Any]:
     demo_config, settings = settings_of(parse_config(task.config))
     frames = load_feature_log(task.csv_path, names)
     commands = load_commands(task.csv_path) or None
+    for leaf in task.leaves:
+        if not 0 <= leaf.start < leaf.end <= len(frames):
+            raise StageError(f"{task.demo_id} node {leaf.node_id}: segment [{leaf.start}, "
+                             f"{leaf.end}) lies outside the demo log's {len(frames)} rows")
     source = open_rollouts(env_config, task.npz_path, settings) if task.leaves else None
     try:
         updates = {
