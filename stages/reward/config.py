@@ -78,6 +78,10 @@ class TransformersRewardConfig(BaseModel):
     max_new_tokens: int = Field(96, ge=8, le=1024)
     temperature: float = Field(0.8, gt=0, le=2.0)
     top_p: float = Field(0.95, gt=0, le=1.0)
+    observed_changes: bool = Field(
+        True, description="Tell the LLM which features changed most over the segment in the "
+        "demonstration (from the log), besides the annotations.",
+    )
     threads: int = Field(
         1, ge=1, le=64, description="torch CPU threads while generating (set for the stage's "
         "process); on a shared or busy machine one thread was 5x faster than two.",

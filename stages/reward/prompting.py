@@ -115,6 +115,22 @@ def context_lines(leaf: LeafTask) -> str:
     return "\n".join(lines)
 
 
+def observed_changes(frames, names: Sequence[str], start: int, end: int,
+                     commands=None, top: int = 3) -> str:
+    """One line on the features that changed most over the segment (the report's
+    R = L_R(annotation, O): the log, not only the annotation, informs the reward)."""
+    from stages.reward.derive import rank_changes, segment_frames
+
+    ranked = rank_changes(frames, names, start, end, commands)[:top]
+    if not ranked:
+        return "In the demonstration, no position or angle changed much during this task."
+    seg = segment_frames(frames, start, end)
+    index = {n: i for i, n in enumerate(names)}
+    parts = [f"{n} went from {seg[0, index[n]]:.3g} to {seg[-1, index[n]]:.3g}"
+             for n, _, _ in ranked]
+    return "In the demonstration of this task, " + "; ".join(parts) + "."
+
+
 def build_prompt(template: str, leaf: LeafTask, robot_description: str, glossary_text: str,
                  control_dt: float) -> str:
     values = {
@@ -122,6 +138,7 @@ def build_prompt(template: str, leaf: LeafTask, robot_description: str, glossary
         "glossary": glossary_text,
         "annotation": describe_task(leaf, control_dt),
         "context": context_lines(leaf),
+        "observed": leaf.observed or "",
     }
     try:
         return template.format(**values).replace("\n\n\n", "\n\n")

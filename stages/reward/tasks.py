@@ -30,6 +30,7 @@ class LeafTask:
     label: str | None = None
     candidates: list[dict[str, Any]] = field(default_factory=list)  # LLM answers, if any
     prompt_hash: str | None = None  # of the rendered prompt the LLM saw for this leaf
+    observed: str | None = None  # what changed in the demo over this segment, for the prompt
 
 
 @dataclass

@@ -28,12 +28,22 @@ class ScriptedGenerator:
         return ["reward = 1", "prev_base_x - base_x", "no idea", "reward = speed_of_robot"][:k]
 
 
+PROMPTS: list[str] = []
+
+
+class RecordingGenerator(ScriptedGenerator):
+    def sample(self, prompt, *args, **kwargs):
+        PROMPTS.append(prompt)
+        return super().sample(prompt, *args, **kwargs)
+
+
 @pytest.fixture()
 def scripted(monkeypatch, tmp_path):
     model_dir = tmp_path / "model"
     model_dir.mkdir()
     (model_dir / "config.json").write_text("{}")
-    monkeypatch.setattr(llm_backend, "TextGenerator", ScriptedGenerator)
+    PROMPTS.clear()
+    monkeypatch.setattr(llm_backend, "TextGenerator", RecordingGenerator)
     return str(model_dir)
 
 
@@ -58,6 +68,9 @@ def test_best_passing_candidate_is_kept_and_others_fall_back(tmp_path, fake_env,
     assert boom["validation"]["passed"] and "q_boom" in boom["expression"]
     m = out.metrics
     assert (m["leaves"], m["validated"], m["fallbacks"]) == (3, 3, 2)
+    assert len(PROMPTS) == 3 and "task: phase 1?" in PROMPTS[0]
+    assert "In the demonstration of this task, base_x went from 0 to 1.99" in PROMPTS[0]
+    assert "Sibling task 1.2: phase 2." in PROMPTS[0]
     assert (m["candidates"], m["candidates_extracted"], m["candidates_compiled"],
             m["candidates_validated"]) == (12, 9, 6, 1)
 
