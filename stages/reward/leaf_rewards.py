@@ -17,7 +17,7 @@ from env.features import feature_groups, feature_names
 from stages.base import StageError
 from stages.reward.config import DemoRewardConfig, TransformersRewardConfig, ValidationSettings
 from stages.reward.derive import derive_reward, segment_frames
-from stages.reward.expression import ExpressionError, compile_expression
+from stages.reward.expression import CompiledExpression, ExpressionError, compile_expression
 from stages.reward.tasks import DemoTask, LeafTask, load_commands, load_feature_log
 from stages.reward.validation import Baselines, RolloutSource, make_baselines, validate_reward
 
@@ -59,7 +59,7 @@ def advantage(validation: dict[str, Any]) -> float:
 
 
 def judge_candidate(
-    candidate: dict[str, Any], termination, seg: np.ndarray, baselines: Baselines,
+    candidate: dict[str, Any], termination: CompiledExpression, seg: np.ndarray, baselines: Baselines,
     settings: ValidationSettings, names: list[str], groups: dict[str, list[str]],
 ) -> dict[str, Any]:
     """A candidate as stored in the manifest: its text, compile error or validation."""
