@@ -4,10 +4,12 @@ Pure functions over the CSV log (a pandas DataFrame with the env.features column
 values). The result is a plain JSON-able dict, the ``record`` of a kinematic annotation;
 :mod:`stages.annotate.sentences` turns it into English.
 
-A joint "moved" when its position swept a fraction of its range or its mean |velocity| was
-a fraction of its speed limit (limits from the robot description generated from the MJCF),
-so a hydraulic cylinder creeping 1 cm and a cabin turning 180 degrees are judged on the
-same scale. Wheels have no position feature: they moved when they turned fast enough.
+A joint "moved" when its position swept (max - min over the segment) at least
+``joint_travel`` (0.03 rad or m by default, the figure the scripted expert's ground truth
+uses) and at least ``joint_travel_fraction`` of its range; optionally also when its mean
+|velocity| reached a fraction of its speed limit. Ranges and speed limits come from the
+robot description generated from the MJCF. Wheels have no position feature: their angle
+is integrated from their speed, and they moved when they turned through ``wheel_rotation``.
 """
 
 from __future__ import annotations
