@@ -8,7 +8,9 @@ Measured in one run, on one machine:
   imports, the fair baseline for a command);
 - ``arter_run``: ``arter run MANIFEST --stage record --force`` in a subprocess with no
   ``PREFECT_API_URL``, so it starts its own Prefect server; the server's start-up time is
-  read from its output and reported apart.
+  read from its output and reported apart. The first run creates the server's database
+  in ``<run_dir>/.prefect``; the later ones (``--repeats``) reuse it, so the start-up is
+  reported both ways.
 
 Usage: ``python benchmarks/orchestration_overhead.py [--repeats N] [--json]``.
 This module is also the plugin that registers the no-op backend (``ARTER_PLUGINS``).
@@ -102,7 +104,7 @@ def measure(repeats: int) -> dict[str, float | int]:
         direct_sub = [_timed_subprocess([sys.executable, "-c", code, str(path)])[0]
                       for _ in range(repeats)]
         runs, startups = [], []
-        for _ in range(repeats):
+        for _ in range(repeats + 1):
             elapsed, out = _timed_subprocess([sys.executable, "-m", "pipeline", "run", str(path),
                                               "--stage", "record", "--force"])
             found = re.search(r"started in ([0-9.]+) s", out)
@@ -110,12 +112,15 @@ def measure(repeats: int) -> dict[str, float | int]:
                 raise SystemExit("arter run did not report a Prefect server start-up")
             runs.append(elapsed)
             startups.append(float(found.group(1)))
-    run_s, startup_s = statistics.median(runs), statistics.median(startups)
+    # Run 0 created the database; the medians describe runs with an existing one.
+    run_s, startup_s = statistics.median(runs[1:]), statistics.median(startups[1:])
     direct_s, direct_sub_s = statistics.median(direct), statistics.median(direct_sub)
     return {
         "repeats": repeats,
         "direct_s": round(direct_s, 4),
         "direct_subprocess_s": round(direct_sub_s, 3),
+        "arter_run_first_s": round(runs[0], 3),
+        "prefect_server_first_startup_s": round(startups[0], 3),
         "arter_run_s": round(run_s, 3),
         "prefect_server_startup_s": round(startup_s, 3),
         "arter_run_without_server_s": round(run_s - startup_s, 3),

@@ -190,13 +190,13 @@ def run(
             for s in chosen:
                 typer.echo(f"{s}: up to date, skipped")
             return
-        _run_flows(manifest, chosen, force)
+        _run_flows(manifest, chosen, force, prefect_home=loaded.run_dir / ".prefect")
 
 
-def _run_flows(manifest: Path, chosen: list[str], force: bool) -> None:
+def _run_flows(manifest: Path, chosen: list[str], force: bool, prefect_home: Path) -> None:
     from pipeline.server import LocalPrefectServer
 
-    with LocalPrefectServer() as server:
+    with LocalPrefectServer(home=prefect_home) as server:
         if server.started:
             typer.echo(f"Prefect server for this run: {server.api_url} "
                        f"(started in {server.startup_s:.1f} s)")

@@ -3,9 +3,12 @@
 Without ``PREFECT_API_URL`` every Prefect process starts its own temporary server, and
 process or Dask workers then each start one on the same SQLite file (slow, and they
 contend for it). ``arter run`` therefore starts a single ``prefect server start`` on
-loopback with its own ``PREFECT_HOME`` (a temporary folder), waits for ``/api/health`` and
-exports ``PREFECT_API_URL`` so that the flow and every worker it spawns use it. When
-``PREFECT_API_URL`` is already set, that server is used and nothing is started.
+loopback, waits for ``/api/health`` and exports ``PREFECT_API_URL`` so that the flow and
+every worker it spawns use it. Its ``PREFECT_HOME`` is ``<run_dir>/.prefect`` when given
+(the database persists: later starts skip its creation, and the flow runs recorded in the
+manifest stay browsable with ``PREFECT_HOME=<run_dir>/.prefect prefect server start``),
+else a temporary folder removed at the end. When ``PREFECT_API_URL`` is already set, that
+server is used and nothing is started.
 """
 
 from __future__ import annotations
@@ -45,8 +48,9 @@ def api_healthy(api_url: str, timeout: float = 2.0) -> bool:
 class LocalPrefectServer:
     """Context manager: a loopback Prefect server unless PREFECT_API_URL is already set."""
 
-    def __init__(self, timeout_s: float = STARTUP_TIMEOUT_S) -> None:
+    def __init__(self, home: Path | None = None, timeout_s: float = STARTUP_TIMEOUT_S) -> None:
         self.timeout_s = timeout_s
+        self.persistent_home = home
         self.api_url: str | None = None
         self.started = False
         self.startup_s = 0.0
@@ -60,7 +64,11 @@ class LocalPrefectServer:
             self.api_url = existing
             return self
         began = time.perf_counter()
-        self._home = Path(tempfile.mkdtemp(prefix="arter-prefect-"))
+        if self.persistent_home is not None:
+            self.persistent_home.mkdir(parents=True, exist_ok=True)
+            self._home = self.persistent_home
+        else:
+            self._home = Path(tempfile.mkdtemp(prefix="arter-prefect-"))
         self._log = self._home / "server.log"
         port = free_port()
         env = {**os.environ, "PREFECT_HOME": str(self._home),
@@ -105,6 +113,6 @@ class LocalPrefectServer:
                 self._process.kill()
                 self._process.wait()
         self._process = None
-        if self._home is not None:
+        if self._home is not None and self.persistent_home is None:
             shutil.rmtree(self._home, ignore_errors=True)
-            self._home = None
+        self._home = None

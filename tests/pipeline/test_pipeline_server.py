@@ -20,20 +20,20 @@ from pipeline.store import load_manifest
 
 
 @pytest.mark.slow
-def test_local_server_starts_on_loopback_and_stops(monkeypatch) -> None:
+def test_local_server_starts_on_loopback_and_stops(monkeypatch, tmp_path: Path) -> None:
     monkeypatch.delenv("PREFECT_API_URL", raising=False)
-    with LocalPrefectServer() as server:
+    home = tmp_path / "run" / ".prefect"
+    with LocalPrefectServer(home=home) as server:
         assert server.started and server.api_url is not None
         assert server.api_url.startswith("http://127.0.0.1:")
         assert os.environ["PREFECT_API_URL"] == server.api_url
         assert api_healthy(server.api_url)
-        home = server._home
-        assert home is not None and home.is_dir()
         process = server._process
     assert "PREFECT_API_URL" not in os.environ
     assert process is not None and process.poll() is not None
-    assert not home.exists()
     assert not api_healthy(server.api_url, timeout=1.0)
+    assert (home / "server.log").is_file()
+    assert list(home.glob("*.db"))  # the run's database persists in the run folder
 
 
 def test_existing_api_url_is_used_and_nothing_started(monkeypatch) -> None:
