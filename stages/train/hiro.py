@@ -252,11 +252,13 @@ class HiroAgent:
                     while t < c and not done and self.step < total_steps:
                         x = np.concatenate([obs, goal / scale])
                         action = self._explore_action(x)
-                        obs2, reward, terminated, truncated, _ = env.step(self.to_env_action(action))
+                        obs2, reward, terminated, truncated, info = env.step(self.to_env_action(action))
                         obs2 = np.asarray(obs2, np.float32)
                         sg2 = self.subgoal()
                         goal2 = sg + goal - sg2
                         intrinsic = -cfg.intrinsic_scale * float(np.linalg.norm(goal2))
+                        if terminated and not info.get("is_success", False):
+                            intrinsic -= cfg.low_failure_penalty
                         self.low_buffer.add(x=x, a=action, r=intrinsic,
                                             x2=np.concatenate([obs2, goal2 / scale]),
                                             d=float(terminated))

@@ -88,6 +88,13 @@ class HiroTrainConfig(_RunSettings):
     )
     high_reward_scale: float = Field(0.1, gt=0, description="Scales the summed env reward.")
     intrinsic_scale: float = Field(1.0, gt=0, description="Scales -||s + g - s'||.")
+    low_failure_penalty: float = Field(
+        100.0, ge=0,
+        description="Subtracted from the low level's reward when the env ends the episode "
+        "without success (fell, tipped): its rewards are all negative, so ending early would "
+        "pay unless this exceeds about |intrinsic| / (1 - gamma). 0 is the paper's (its tasks "
+        "never fail).",
+    )
     correction_candidates: int = Field(
         8, ge=0, description="Gaussian goal samples around s_{t+c} - s_t in the off-policy correction."
     )
