@@ -60,6 +60,19 @@ def test_low_level_transitions_follow_the_goal_transition_and_intrinsic_reward()
     assert len(agent.high_buffer) == 12  # one high-level transition per period of 5 steps
 
 
+def test_low_level_pays_a_penalty_when_the_env_ends_in_failure() -> None:
+    env = PointMassWall(fail_on_wall=True)
+    env.start = np.array([-0.12, -0.6], dtype=np.float32)  # next to the wall: crashes happen
+    agent = HiroAgent(env, point_mass_config(learning_starts=10_000, low_failure_penalty=7.0), seed=0)
+    agent.learn(300)
+    n, data = len(agent.low_buffer), agent.low_buffer.data
+    done = data["d"][:n, 0] == 1.0
+    distance = np.linalg.norm(data["x2"][:n, 2:] * 0.5, axis=1)
+    assert done.sum() >= 3  # episodes really ended at the wall
+    np.testing.assert_allclose(data["r"][:n, 0][done], -distance[done] - 7.0, atol=1e-5)
+    np.testing.assert_allclose(data["r"][:n, 0][~done], -distance[~done], atol=1e-5)
+
+
 def test_off_policy_correction_picks_the_goal_the_low_level_was_pursuing() -> None:
     env = PointMassWall()
     agent = HiroAgent(env, point_mass_config(c=4, correction_candidates=8), seed=1)

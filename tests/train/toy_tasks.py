@@ -26,9 +26,9 @@ class PointMassWall(gym.Env):
     wall_half_width = 0.05
 
     def __init__(self, max_steps: int = 100, step_size: float = 0.05, gap_y: float = 0.4,
-                 goal_radius: float = 0.1, sparse: bool = False) -> None:
+                 goal_radius: float = 0.1, sparse: bool = False, fail_on_wall: bool = False) -> None:
         self.max_steps, self.step_size, self.gap_y = max_steps, step_size, gap_y
-        self.goal_radius, self.sparse = goal_radius, sparse
+        self.goal_radius, self.sparse, self.fail_on_wall = goal_radius, sparse, fail_on_wall
         self.start = np.array([-0.6, -0.6], dtype=np.float32)
         self.goal = np.array([0.6, -0.6], dtype=np.float32)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -52,7 +52,9 @@ class PointMassWall(gym.Env):
     def step(self, action: np.ndarray):
         move = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0) * self.step_size
         new = np.clip(self.pos + move, -1.0, 1.0)
+        crashed = False
         if self._in_wall(new):
+            crashed = self.fail_on_wall
             slide = np.array([self.pos[0], new[1]], dtype=np.float32)  # slide along the wall
             new = self.pos if self._in_wall(slide) else slide
         self.pos = new.astype(np.float32)
@@ -60,7 +62,8 @@ class PointMassWall(gym.Env):
         distance = float(np.linalg.norm(self.pos - self.goal))
         reached = distance < self.goal_radius
         reward = (0.0 if reached else -1.0) if self.sparse else -distance
-        return self.pos.copy(), reward, reached, self.t >= self.max_steps, {"is_success": reached}
+        terminated = reached or crashed
+        return self.pos.copy(), reward, terminated, self.t >= self.max_steps, {"is_success": reached}
 
 
 class RandomController:
