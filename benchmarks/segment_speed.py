@@ -1,8 +1,10 @@
 """Benchmark: segmenting one 600-step x 64-feature demonstration into a 3-layer tree.
 
-Target (issue #5): at most 1 s on one core for the default configuration. Prints each
-configuration's best-of-N time and its ratio to a one-shot ruptures PELT (l2, jump 1) over
-the same 64 columns, measured in the same run; ``--json`` prints one JSON object instead.
+Target (issue #5): at most 1 s on one core for the default configuration. The log is a
+synthetic Table A.5 demonstration cut to 600 steps, with 64 observation features and the
+23 action columns a record log also has (the default level 3 reads the actions). Prints
+each configuration's best-of-N time and its ratio to a one-shot ruptures PELT (l2, jump 1)
+over the 64 features, measured in the same run; ``--json`` prints one JSON object instead.
 
     .venv/bin/python benchmarks/segment_speed.py [--repeats 5] [--json]
 """
@@ -21,7 +23,7 @@ from collections.abc import Callable
 
 import pandas as pd
 
-from env.features import feature_names
+from env.features import action_names, feature_names
 from stages.segment.backends import baseline_tree, segment_log
 from stages.segment.config import BaselineConfig, BocpdSegmentConfig, RupturesSegmentConfig
 from stages.segment.evaluation import tree_depth
@@ -35,7 +37,7 @@ def benchmark_log() -> pd.DataFrame:
     if len(frame) < STEPS:
         raise RuntimeError(f"synthetic demo has {len(frame)} steps, need {STEPS}")
     columns = feature_names()[:FEATURES]
-    return frame.iloc[:STEPS][["step", "time", *columns]].reset_index(drop=True)
+    return frame.iloc[:STEPS][["step", "time", *columns, *action_names()]].reset_index(drop=True)
 
 
 def best_time(fn: Callable[[], object], repeats: int) -> float:
@@ -55,17 +57,18 @@ def main() -> None:
     args = parser.parse_args()
 
     frame = benchmark_log()
+    features_only = feature_names()[:FEATURES]
     every_column = [
-        {"features": ["*"], "n_bkps": 2},
-        {"features": ["*"], "n_bkps": 2},
-        {"features": ["*"], "penalty": 100.0},
+        {"features": features_only, "n_bkps": 2},
+        {"features": features_only, "n_bkps": 2},
+        {"features": features_only, "penalty": 100.0},
     ]
     configs = {
         "ruptures_default": RupturesSegmentConfig(plot=False),
         "ruptures_all_64_columns": RupturesSegmentConfig(plot=False, levels=every_column),
         "bocpd_default": BocpdSegmentConfig(plot=False),
     }
-    baseline = BaselineConfig(features=["*"], cost="l2", penalty=100.0, jump=1)
+    baseline = BaselineConfig(features=features_only, cost="l2", penalty=200.0, jump=1)
     base_s = best_time(lambda: baseline_tree(frame, baseline, 3, DT), args.repeats)
     rows = []
     for name, config in configs.items():

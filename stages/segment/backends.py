@@ -40,7 +40,12 @@ def level_plans(frame: pd.DataFrame, config: SegmentConfig, dt: float) -> list[L
         else:
             detector = bocpd_detector(config, level)
         plans.append(
-            LevelPlan(signal=signal, detector=detector, min_size=level.min_size or config.min_size)
+            LevelPlan(
+                signal=signal,
+                detector=detector,
+                min_size=level.min_size or config.min_size,
+                snap=level.snap,
+            )
         )
     return plans
 

@@ -28,7 +28,7 @@ RupturesCost = Literal["l1", "l2", "normal", "rbf", "cosine", "linear", "clinear
 KernelName = Literal["linear", "rbf", "cosine"]
 Transform = Literal["raw", "abs", "diff", "abs_diff"]
 Scaling = Literal["std", "noise", "range", "none"]
-Combine = Literal["none", "norm", "max"]
+Combine = Literal["none", "norm", "max", "part_max"]
 
 
 def check_selector(selector: str) -> str:
@@ -54,8 +54,8 @@ def check_selector(selector: str) -> str:
     return selector
 
 
-class LevelFeatures(BaseModel):
-    """What one level looks at: columns, their transform, smoothing and scaling."""
+class ChannelGroup(BaseModel):
+    """A set of log columns and how they become channels: transform, scale, combine, smooth."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -65,6 +65,13 @@ class LevelFeatures(BaseModel):
         description="Log columns: exact names ('dq_boom'), globs ('a_front_*'), 'group:<feature "
         "group>' (env.features.feature_groups), 'part:<part>' (joint velocities dq_ of a part "
         "group), 'part_q:<part>' (joint positions), 'part_a:<part>' (action columns).",
+    )
+    presmooth: int = Field(
+        1,
+        ge=1,
+        le=101,
+        description="Centred moving-average window (steps) on the raw columns, before the "
+        "transform (e.g. before differencing a noisy speed).",
     )
     transform: Transform = Field(
         "raw",
@@ -81,7 +88,8 @@ class LevelFeatures(BaseModel):
     combine: Combine = Field(
         "none",
         description="After scaling: keep the columns, or fold them into one channel, their "
-        "Euclidean norm or their maximum (e.g. 'is any arm joint moving').",
+        "Euclidean norm or their maximum (e.g. 'is any arm joint moving'), or into one channel "
+        "per part group, the maximum over its joints ('part_max': which parts move).",
     )
     smooth: int = Field(
         1,
@@ -89,21 +97,44 @@ class LevelFeatures(BaseModel):
         le=101,
         description="Centred moving-average window in steps (1: none), applied after combining.",
     )
+    weight: float = Field(
+        1.0,
+        gt=0,
+        description="Factor on this group's channels after scaling: how much its changes count "
+        "against the other groups' (an l2 cost grows with its square).",
+    )
     scale: Scaling = Field(
         "std",
         description="Per column, over the whole demonstration: z-score ('std'), divide by "
         "the noise level estimated from first differences ('noise'), by the range, or not at all.",
-    )
-    min_size: int | None = Field(
-        None,
-        ge=1,
-        description="Shortest segment at this level (steps); None: the stage's min_size.",
     )
 
     @field_validator("features")
     @classmethod
     def _known_selectors(cls, selectors: list[str]) -> list[str]:
         return [check_selector(s) for s in selectors]
+
+
+class LevelFeatures(ChannelGroup):
+    """What one level looks at: its own channel group plus any ``more_channels``."""
+
+    more_channels: list[ChannelGroup] = Field(
+        default_factory=list,
+        description="Further channel groups appended to this level's signal (e.g. part "
+        "activity plus wheel acceleration).",
+    )
+    min_size: int | None = Field(
+        None,
+        ge=1,
+        description="Shortest segment at this level (steps); None: the stage's min_size.",
+    )
+    snap: int = Field(
+        0,
+        ge=0,
+        description="Re-time this level's change points on those the deepest level finds in the "
+        "same parent segment within this many steps: the subset (same count) with the least "
+        "squared error of this level's signal (0: off).",
+    )
 
 
 class RupturesLevel(LevelFeatures):
@@ -128,6 +159,13 @@ class RupturesLevel(LevelFeatures):
 class BocpdLevel(LevelFeatures):
     """One level for the bocpd backend: exactly one of threshold and n_bkps."""
 
+    variance_scale: float = Field(
+        1.0,
+        gt=0,
+        description="Prior expected within-segment variance as a multiple of each channel's "
+        "noise variance (estimated from first differences of the segment being split); larger "
+        "tolerates more variation (ramps, jitter) within a segment.",
+    )
     hazard_lambda: float = Field(
         50.0,
         gt=1,
@@ -155,7 +193,7 @@ class BaselineConfig(BaseModel):
     enabled: bool = True
     features: list[str] = Field(default_factory=lambda: ["*"], min_length=1)
     cost: RupturesCost = "l2"
-    penalty: float = Field(10.0, gt=0)
+    penalty: float = Field(200.0, gt=0, description="Tuned for the best layer-3 F1 of a flat tree.")
     jump: int = Field(1, ge=1)
 
     @field_validator("features")
@@ -164,27 +202,49 @@ class BaselineConfig(BaseModel):
         return [check_selector(s) for s in selectors]
 
 
-# Defaults tuned on seeded demonstrations (see the stage's README section). Level 1 finds
-# where the arm starts and stops working (approach / pass / leave), level 2 splits each
-# phase where the set of moving parts changes most, level 3 on the joint velocities.
-ARM = ["part:cabin", "part:boom", "part:dipper", "part:telescope", "part:shovel"]
-EVERY_PART = ["part:wheels", *ARM, "part:legs"]
-MOVING = {"transform": "abs", "scale": "range", "active_above": 0.1}
+# Defaults tuned on 10 seeded scripted-expert demonstrations (record stage, manifest seed
+# 0) and checked on 10 others (seed 1); see the stage's README section for the table.
+# Level 1: where the arm (boom, dipper, telescope, shovel) is first and last commanded:
+# reach the obstacle / pass it / reach the goal. Level 2: driving and lifted wheels split each
+# phase. Level 3: the expert's commands (actions) of every part but the steering, with an
+# RBF kernel cost (robust to ramps within a phase).
+ARM = ["part:boom", "part:dipper", "part:telescope", "part:shovel"]
+ARM_COMMANDS = ["part_a:boom", "part_a:dipper", "part_a:telescope", "part_a:shovel"]
+COMMANDS = [
+    "part_a:boom",
+    "part_a:dipper",
+    "part_a:telescope",
+    "part_a:shovel",
+    "part_a:cabin",
+    "part_a:legs",
+    "part_a:wheels",
+]
+# |command| over 0.15 of full speed: 7 sigma of the expert's command noise (0.02).
+ARM_COMMANDED = {"transform": "abs", "scale": "none", "active_above": 0.15, "combine": "max"}
+# Level 2: driving speed, plus "front wheels lifted" and "rear wheels lifted" (clearance
+# over 5 cm), which mark the obstacle-passing sub-phases.
+LIFTED = {"scale": "none", "active_above": 0.05, "combine": "max", "weight": 2.0}
+LIFTED_CHANNELS = [
+    ChannelGroup(features=["group:front_clearances"], **LIFTED),
+    ChannelGroup(features=["group:rear_clearances"], **LIFTED),
+]
 
 
 def default_ruptures_levels() -> list[RupturesLevel]:
     return [
-        RupturesLevel(features=ARM, **MOVING, combine="max", n_bkps=2),
-        RupturesLevel(features=EVERY_PART, **MOVING, n_bkps=2),
-        RupturesLevel(features=EVERY_PART, penalty=100.0),
+        RupturesLevel(features=ARM_COMMANDS, **ARM_COMMANDED, n_bkps=2),
+        RupturesLevel(features=["base_vx"], more_channels=LIFTED_CHANNELS, n_bkps=2),
+        RupturesLevel(features=COMMANDS, cost="rbf", penalty=6.0),
     ]
 
 
 def default_bocpd_levels() -> list[BocpdLevel]:
     return [
-        BocpdLevel(features=ARM, **MOVING, combine="max", n_bkps=2, hazard_lambda=200.0),
-        BocpdLevel(features=EVERY_PART, **MOVING, n_bkps=2, hazard_lambda=60.0),
-        BocpdLevel(features=EVERY_PART, threshold=0.5, hazard_lambda=25.0),
+        BocpdLevel(features=ARM_COMMANDS, **ARM_COMMANDED, n_bkps=2, hazard_lambda=200.0),
+        BocpdLevel(
+            features=["base_vx"], more_channels=LIFTED_CHANNELS, n_bkps=2, hazard_lambda=60.0
+        ),
+        BocpdLevel(features=COMMANDS, threshold=0.8, hazard_lambda=200.0, variance_scale=30.0),
     ]
 
 
@@ -198,7 +258,13 @@ class SegmentCommon(BaseModel):
     margin: int = Field(5, ge=0, description="Evaluation tolerance (steps) for a true positive.")
     plot: bool = Field(True, description="Write one PNG per demonstration.")
     plot_features: list[str] = Field(
-        default_factory=lambda: ["group:wheel_speeds", *ARM, "part:legs"],
+        default_factory=lambda: [
+            *ARM,
+            "q_cabin",
+            "base_vx",
+            "front_left_wheel_clearance",
+            "rear_left_wheel_clearance",
+        ],
         description="Columns drawn in the PNG's signal panel.",
     )
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)
@@ -267,12 +333,6 @@ class BocpdSegmentConfig(SegmentCommon):
     )
     prior_alpha: float = Field(
         1.0, gt=0, description="Normal-Gamma prior: pseudo-count of the precision."
-    )
-    prior_variance_scale: float = Field(
-        1.0,
-        gt=0,
-        description="Expected within-segment variance as a multiple of each column's "
-        "noise variance (estimated from first differences of the segment being split).",
     )
     candidate_threshold: float = Field(
         0.3,

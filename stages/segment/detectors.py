@@ -28,6 +28,16 @@ Detector = Callable[[np.ndarray, int], list[int]]
 KERNEL_OF_COST = {"l2": "linear", "linear": "linear", "rbf": "rbf", "cosine": "cosine"}
 
 
+FLAT_EPS = 1e-9
+
+
+def is_flat(signal: np.ndarray) -> bool:
+    """No channel varies: nothing to split (an n_bkps rule would otherwise cut anywhere)."""
+    return (
+        signal.shape[1] == 0 or len(signal) == 0 or float(np.ptp(signal, axis=0).max()) <= FLAT_EPS
+    )
+
+
 def max_feasible_bkps(n: int, min_size: int) -> int:
     return max(n // min_size - 1, 0)
 
@@ -94,7 +104,7 @@ def ruptures_breakpoints(
 ) -> list[int]:
     """Inner change points from one ruptures algorithm; [] when nothing can be split."""
     n = len(signal)
-    if n < 2 * min_size or signal.shape[1] == 0 or n_bkps == 0:
+    if n < 2 * min_size or n_bkps == 0 or is_flat(signal):
         return []
     if n_bkps is not None:
         n_bkps = min(n_bkps, max_feasible_bkps(n, min_size))
@@ -143,13 +153,15 @@ def bocpd_detector(config: BocpdSegmentConfig, level: BocpdLevel) -> Detector:
     clean signals, so ranking by probability alone cannot tell strong changes apart)."""
 
     def detect(signal: np.ndarray, min_size: int) -> list[int]:
+        if is_flat(signal):
+            return []
         threshold = level.threshold if level.n_bkps is None else config.candidate_threshold
         bkps = bocpd.detect(
             signal,
             hazard_lambda=level.hazard_lambda,
             kappa=config.prior_kappa,
             alpha=config.prior_alpha,
-            variance_scale=config.prior_variance_scale,
+            variance_scale=level.variance_scale,
             min_size=min_size,
             max_lag=config.max_lag,
             threshold=threshold,

@@ -2,7 +2,9 @@
 
 Level 1 splits the whole demonstration, level ``l`` splits each segment of level ``l - 1``
 with its own columns, scaling and stopping rule (coarse-to-fine). A segment the level does
-not split stays a leaf, which the evaluation carries down to deeper layers. Children
+not split stays a leaf, which the evaluation carries down to deeper layers. A level may
+``snap`` its change points onto change points the finest level finds in the same parent
+segment (coarse channels choose the change, fine channels time it). Children
 partition their parent exactly by construction: their bounds are the parent's bounds plus
 the detector's inner change points, each at least ``min_size`` apart.
 """
@@ -14,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stages.segment.detectors import Detector
+from stages.segment.detectors import Detector, best_subset, clean_breakpoints
 from stages.types import SegmentNode
 
 
@@ -25,6 +27,7 @@ class LevelPlan:
     signal: np.ndarray
     detector: Detector
     min_size: int
+    snap: int = 0
 
 
 def child_id(parent_id: str, index: int) -> str:
@@ -48,7 +51,12 @@ def _split(node: SegmentNode, plans: list[LevelPlan], depth: int, dt: float) -> 
     if depth > len(plans):
         return
     plan = plans[depth - 1]
-    breakpoints = plan.detector(plan.signal[node.start : node.end], plan.min_size)
+    segment = plan.signal[node.start : node.end]
+    breakpoints = plan.detector(segment, plan.min_size)
+    if breakpoints and plan.snap > 0 and depth < len(plans):
+        finest = plans[-1]
+        candidates = finest.detector(finest.signal[node.start : node.end], finest.min_size)
+        breakpoints = snap_to(segment, breakpoints, candidates, plan.snap, plan.min_size)
     if not breakpoints:
         return
     bounds = [node.start, *(node.start + b for b in breakpoints), node.end]
@@ -56,6 +64,22 @@ def _split(node: SegmentNode, plans: list[LevelPlan], depth: int, dt: float) -> 
         child = make_node(child_id(node.id, index), start, end, dt)
         _split(child, plans, depth + 1, dt)
         node.children.append(child)
+
+
+def snap_to(
+    signal: np.ndarray, breakpoints: list[int], candidates: list[int], radius: int, min_size: int
+) -> list[int]:
+    """Re-time a level's breakpoints on the finest level's candidates.
+
+    Coarse channels say *which* changes a level wants, the finest level's channels say
+    precisely *when* things changed. The candidates within ``radius`` of some breakpoint
+    (plus any breakpoint with no candidate near it) are the choices; the same number of
+    them is kept, the subset with the least squared error of this level's own signal.
+    """
+    near = [c for c in candidates if any(abs(c - b) <= radius for b in breakpoints)]
+    lonely = [b for b in breakpoints if not any(abs(c - b) <= radius for c in candidates)]
+    choices = clean_breakpoints(sorted(set(near) | set(lonely)), len(signal), min_size)
+    return best_subset(signal, choices, len(breakpoints))
 
 
 def check_partition(node: SegmentNode, min_size: int = 1) -> None:

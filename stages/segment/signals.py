@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 
 from env.features import feature_groups
-from env.joints import PART_GROUPS
+from env.joints import PART_GROUPS, part_of
 from stages.base import StageError
-from stages.segment.config import LevelFeatures
+from stages.segment.config import ChannelGroup, LevelFeatures
 
 NON_SIGNAL_COLUMNS = ("step", "time")
 CONSTANT_EPS = 1e-9
@@ -132,32 +132,58 @@ def column_scales(values: np.ndarray, scaling: str) -> np.ndarray:
     return np.where(scale > CONSTANT_EPS, scale, 0.0)
 
 
-def combine_columns(values: np.ndarray, combine: str) -> np.ndarray:
+def column_part(column: str) -> str:
+    """The part group of a joint column (q_/dq_/a_<joint>), else the column itself."""
+    _, _, joint = column.partition("_")
+    try:
+        return part_of(joint)
+    except KeyError:
+        return column
+
+
+def combine_columns(values: np.ndarray, columns: list[str], combine: str) -> np.ndarray:
     if combine == "none" or values.shape[1] == 0:
         return values
     if combine == "norm":
         return np.linalg.norm(values, axis=1, keepdims=True)
-    return values.max(axis=1, keepdims=True)
+    if combine == "max":
+        return values.max(axis=1, keepdims=True)
+    parts = [column_part(c) for c in columns]
+    order = list(dict.fromkeys(parts))
+    return np.stack([values[:, [p == part for p in parts]].max(axis=1) for part in order], axis=1)
+
+
+def group_signal(
+    frame: pd.DataFrame, group: ChannelGroup, dt: float
+) -> tuple[np.ndarray, list[str]]:
+    """One channel group: select, presmooth, transform, scale per column (constant columns
+    dropped), threshold into activity, combine, smooth, centre, weight."""
+    columns = resolve_columns(group.features, list(frame.columns))
+    raw = centred_moving_average(frame[columns].to_numpy(dtype=float), group.presmooth)
+    values = transform_columns(raw, group.transform, dt)
+    scales = column_scales(values, group.scale)
+    keep = scales > 0
+    kept_columns = [c for c, k in zip(columns, keep, strict=True) if k]
+    signal = values[:, keep] / scales[keep]
+    if group.active_above is not None:
+        signal = (signal > group.active_above).astype(float)
+    signal = combine_columns(signal, kept_columns, group.combine)
+    signal = centred_moving_average(signal, group.smooth)
+    if group.scale != "none" and len(signal):
+        signal = signal - signal.mean(axis=0)
+    return signal * group.weight, kept_columns
 
 
 def level_signal(
     frame: pd.DataFrame, level: LevelFeatures, dt: float
 ) -> tuple[np.ndarray, list[str]]:
-    """The scaled (steps x channels) signal a level segments and the log columns it used.
+    """The (steps x channels) signal a level segments and the log columns it used.
 
-    Order: select, transform, scale per column (constant columns dropped), threshold into
-    activity, combine, smooth,
-    centre. The result may have zero channels, in which case the level finds no change.
+    The level's own channel group, then each of ``more_channels``, side by side. The result
+    may have zero channels (all columns constant): the level then finds no change.
     """
-    columns = resolve_columns(level.features, list(frame.columns))
-    values = transform_columns(frame[columns].to_numpy(dtype=float), level.transform, dt)
-    scales = column_scales(values, level.scale)
-    keep = scales > 0
-    signal = values[:, keep] / scales[keep]
-    if level.active_above is not None:
-        signal = (signal > level.active_above).astype(float)
-    signal = combine_columns(signal, level.combine)
-    signal = centred_moving_average(signal, level.smooth)
-    if level.scale != "none" and len(signal):
-        signal = signal - signal.mean(axis=0)
-    return np.ascontiguousarray(signal), [c for c, k in zip(columns, keep) if k]
+    parts = [group_signal(frame, level, dt)]
+    parts += [group_signal(frame, group, dt) for group in level.more_channels]
+    signal = np.hstack([p[0] for p in parts]) if parts else np.zeros((len(frame), 0))
+    used = list(dict.fromkeys(c for p in parts for c in p[1]))
+    return np.ascontiguousarray(signal), used

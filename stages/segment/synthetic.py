@@ -164,5 +164,6 @@ def synthetic_demo(
         sigma = noise * scale_of.get(kind, 0.2) * (0.3 if kind == "dq" else 1.0)
         columns[name] = clean + rng.normal(0.0, sigma, n)
     for name, joint in zip(action_names(env), controlled):
-        columns[name] = np.clip(joint_speed[joint] / 2.0 + rng.normal(0.0, noise * 0.1, n), -1, 1)
+        # commands as fractions of a 0.4 rad/s top speed, with the expert's 0.02 command noise
+        columns[name] = np.clip(joint_speed[joint] / 0.4 + rng.normal(0.0, noise * 0.7, n), -1, 1)
     return pd.DataFrame(columns), ground_truth_tree(durations, dt)

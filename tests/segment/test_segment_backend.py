@@ -70,7 +70,7 @@ def test_missing_record_results_and_ground_truth(tmp_path) -> None:
     assert out.metrics["layers"] == [] and out.metrics["scored_demos"] == 0
     assert SegmentNode.model_validate(out.data["demos"]["demo_005"]["tree"]).children
     ctx.results = {}
-    with pytest.raises(StageError, match="needs results.record"):
+    with pytest.raises(StageError, match=r"needs results\.record"):
         load_backend(BACKENDS, "ruptures")(config).run(ctx)
 
 

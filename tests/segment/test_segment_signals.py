@@ -95,3 +95,31 @@ def test_diff_transform_turns_ramps_into_steps() -> None:
     accel = signal[:, 0]  # scale "none" leaves the values as they are
     assert accel[12:18] == pytest.approx(np.full(6, 0.5))
     assert accel[:9] == pytest.approx(np.zeros(9))
+
+
+def test_part_max_weight_presmooth_and_more_channels(frame: pd.DataFrame) -> None:
+    level = LevelFeatures(
+        features=["part:legs", "part:boom"],
+        transform="abs",
+        scale="range",
+        active_above=0.1,
+        combine="part_max",
+        more_channels=[
+            {
+                "features": ["base_vx"],
+                "presmooth": 5,
+                "transform": "abs_diff",
+                "scale": "none",
+                "weight": 3.0,
+            }
+        ],
+    )
+    signal, used = level_signal(frame, level, dt=0.2)
+    assert signal.shape == (len(frame), 3)  # boom, legs (one channel per part), wheel acceleration
+    assert "dq_boom" in used and "base_vx" in used and any(c.endswith("_stabilizer") for c in used)
+    assert set(np.unique(signal[:, 0] - signal[:, 0].min()).round(6)) <= {0.0, 1.0}
+    plain = LevelFeatures(features=["base_vx"], presmooth=5, transform="abs_diff", scale="none")
+    single, _ = level_signal(frame, plain, dt=0.2)
+    np.testing.assert_allclose(signal[:, 2], 3.0 * single[:, 0])
+    rough = level_signal(frame, plain.model_copy(update={"presmooth": 1}), dt=0.2)[0]
+    assert np.abs(np.diff(single[:, 0])).mean() < 0.5 * np.abs(np.diff(rough[:, 0])).mean()

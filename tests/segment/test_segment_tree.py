@@ -40,7 +40,8 @@ def test_ruptures_hierarchy_scores_every_layer(demos) -> None:
         for frame, truth in demos
     ]
     base = [layer["f1"] for layer in ev.average_layers(flat)]
-    assert base[0] < 0.3 and base[1] < 0.5 and all(b < o for b, o in zip(base, f1))
+    # (synthetic leaves are cleanly separable, so the flat tree does well at layer 3 only)
+    assert base[0] < 0.3 and base[1] + 0.1 < f1[1] and base[2] < f1[2], (base, f1)
 
 
 def test_bocpd_hierarchy_scores_every_layer(demos) -> None:
@@ -167,4 +168,48 @@ def test_noise_columns_do_not_create_change_points() -> None:
         }
     )
     config = RupturesSegmentConfig(levels=[{"features": ["dq_*"], "penalty": 100.0}], depth=1)
+    assert segment_log(frame, config, 0.2).children == []
+
+
+def test_snap_keeps_the_count_and_prefers_the_best_fitting_candidates() -> None:
+    from stages.segment.hierarchy import snap_to
+
+    signal = np.r_[np.zeros(40), np.ones(40), np.zeros(40)][:, None]
+    # raw breakpoints 36 and 85 (a coarse channel's timing), fine candidates around them
+    assert snap_to(signal, [36, 85], [33, 40, 79, 90, 110], radius=6, min_size=3) == [40, 79]
+    # no candidate near 85: it stays; far candidates are ignored
+    assert snap_to(signal, [36, 85], [40, 110], radius=6, min_size=3) == [40, 85]
+
+
+def test_a_level_whose_channels_are_flat_in_a_segment_does_not_cut_it() -> None:
+    from stages.segment.detectors import ruptures_breakpoints
+
+    flat = np.zeros((60, 3))
+    for algorithm in ("kernelcpd", "dynp", "binseg"):
+        assert (
+            ruptures_breakpoints(
+                flat, algorithm=algorithm, cost="l2", jump=1, min_size=3, penalty=None, n_bkps=2
+            )
+            == []
+        )
+    # activity that never crosses its threshold is a flat channel, not a reason to split
+    frame = pd.DataFrame(
+        {
+            "step": range(100),
+            "time": np.arange(100) * 0.2,
+            "a_boom": np.random.default_rng(0).normal(0, 0.02, 100),
+        }
+    )
+    config = RupturesSegmentConfig(
+        levels=[
+            {
+                "features": ["a_boom"],
+                "transform": "abs",
+                "scale": "none",
+                "active_above": 0.15,
+                "n_bkps": 2,
+            }
+        ],
+        depth=1,
+    )
     assert segment_log(frame, config, 0.2).children == []

@@ -1,0 +1,59 @@
+"""The default configuration on a real scripted-expert demonstration (record stage output)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from env.config import EnvConfig
+from stages.base import StageContext, load_backend
+from stages.segment import BACKENDS
+from stages.segment.config import RupturesSegmentConfig
+from stages.types import SegmentNode
+
+
+@pytest.fixture(scope="module")
+def expert_record(tmp_path_factory) -> tuple[StageContext, dict]:
+    from stages.record.config import ScriptedRecordConfig
+    from stages.record.scripted import ScriptedRecordBackend
+
+    root = tmp_path_factory.mktemp("expert")
+    config = ScriptedRecordConfig(demos=1, video={"enabled": False, "sheet_frames": 0})
+    ctx = StageContext(
+        stage="record",
+        config=config,
+        manifest=SimpleNamespace(env=EnvConfig()),
+        manifest_dir=root,
+        run_dir=root / "run",
+        seed=0,
+        log=lambda _m: None,
+    )
+    out = ScriptedRecordBackend(config).run(ctx)
+    return ctx, {"status": "ok", **out.model_dump()}
+
+
+@pytest.mark.slow
+def test_default_config_on_an_expert_demonstration(expert_record) -> None:
+    record_ctx, record = expert_record
+    assert record["data"]["demos"][0]["success"]
+    config = RupturesSegmentConfig()
+    ctx = StageContext(
+        stage="segment",
+        config=config,
+        manifest=record_ctx.manifest,
+        manifest_dir=record_ctx.manifest_dir,
+        run_dir=record_ctx.run_dir,
+        seed=0,
+        results={"record": record},
+        log=lambda _m: None,
+    )
+    out = load_backend(BACKENDS, "ruptures")(config).run(ctx)
+    tree = SegmentNode.model_validate(out.data["demos"]["demo_000"]["tree"])
+    assert [c.id for c in tree.children] == ["1", "2", "3"]
+    f1 = [layer["f1"] for layer in out.metrics["layers"]]
+    baseline = [layer["f1"] for layer in out.metrics["baseline"]["layers"]]
+    # measured on this seed: 1.00 / 0.88 / 0.79 against the baseline's 0.13 / 0.38 / 0.62
+    assert f1[0] == 1.0 and f1[1] >= 0.7 and f1[2] >= 0.65, f1
+    assert all(ours > base for ours, base in zip(f1, baseline, strict=True)), (f1, baseline)
+    assert ctx.abs(out.artifacts["plot_demo_000"]).stat().st_size > 10_000
