@@ -149,11 +149,9 @@ def train_option(job: OptionJob) -> dict[str, Any]:
         save_atomically(model, path)
         candidates["bc"] = (path, selection["success"])
     elif job.init_policy:
+        # evaluations cost env steps too: here only the selection episodes, on the mixed pool
         selection = evaluate_option(model, eval_env, job.selection_seeds, None)
         candidates["before"] = (Path(job.init_policy), selection["success"])
-        result["before"] = evaluate_option(model, eval_env, job.eval_seeds, "demo")
-        if has_chain:
-            result["before_chain"] = evaluate_option(model, eval_env, job.eval_seeds, "chain")
 
     curve = CurveRecorder(offset=job.steps_before)
     if job.ppo_steps > 0:
@@ -178,8 +176,7 @@ def train_option(job: OptionJob) -> dict[str, Any]:
     save_atomically(final, final_path)
     result["selected"] = chosen
     result["selection_success"] = {k: v[1] for k, v in candidates.items()}
-    result["final"] = (result.get(chosen) if chosen in ("ppo", "bc", "before") else None) or \
-        evaluate_option(final, eval_env, job.eval_seeds, "demo")
+    result["final"] = result.get(chosen) or evaluate_option(final, eval_env, job.eval_seeds, "demo")
     if has_chain:
         result["final_chain"] = evaluate_option(final, eval_env, job.eval_seeds, "chain")
     eval_env.close()
@@ -569,7 +566,7 @@ def _option_summary(plan: OptionPlan) -> dict[str, Any]:
     }
     if "final_chain" in last:
         summary["chain_start_success"] = last["final_chain"]["success"]
-        summary["chain_start_success_before"] = last.get("before_chain", {}).get("success")
+        summary["selection_success"] = [h["selection_success"] for h in plan.history]
     return summary
 
 

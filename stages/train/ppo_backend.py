@@ -123,18 +123,28 @@ def train_ppo(
 
 
 def reference_demo(ctx: StageContext, demo_id: str | None) -> dict[str, Any]:
-    """The chosen demo's record entry (default: the first successful one)."""
+    """The chosen demo's record entry (default: the first successful one at the env's height).
+
+    Its saved states are replayed in the manifest's env, so the demo must have been recorded
+    with the same obstacle: a state from a 1.2 m sweep demo would put the robot against a
+    box that is not there.
+    """
     demos = ctx.upstream("record").get("data", {}).get("demos", [])
+    height = float(ctx.env_config.obstacle.height)
     if demo_id is not None:
         for demo in demos:
             if demo["demo_id"] == demo_id:
+                if abs(float(demo.get("obstacle_height", height)) - height) > 1e-6:
+                    raise StageError(f"train: demo {demo_id} was recorded at obstacle height "
+                                     f"{demo['obstacle_height']} m, the env's is {height} m")
                 return demo
         raise StageError(f"train: demo_id {demo_id!r} is not among the recorded demos "
                          f"({', '.join(d['demo_id'] for d in demos) or 'none'})")
     for demo in demos:
-        if demo.get("success"):
+        if demo.get("success") and abs(float(demo.get("obstacle_height", height)) - height) <= 1e-6:
             return demo
-    raise StageError("train: no successful demonstration in results.record; set demo_id or record again")
+    raise StageError(f"train: no successful demonstration at the env's obstacle height ({height} m) "
+                     "in results.record; set demo_id or record again")
 
 
 def load_demo_states(ctx: StageContext, demo: dict[str, Any]) -> np.ndarray:
