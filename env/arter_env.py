@@ -65,7 +65,7 @@ class ArterEnv(gym.Env):
     def __init__(
         self, config: EnvConfig | dict | None = None, render_mode: str | None = None,
         render_width: int = 640, render_height: int = 480, camera: str = "track",
-        render_shadows: bool = True,
+        render_fast: bool = False,
     ) -> None:
         if isinstance(config, dict):
             config = EnvConfig.model_validate(config)
@@ -74,8 +74,9 @@ class ArterEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self.render_width, self.render_height, self.camera = render_width, render_height, camera
-        # shadows and reflections cost about 60 % of a software-rendered frame
-        self.render_shadows = render_shadows
+        # fast: no shadows, reflections or multisampling; with Mesa's software rasterizer
+        # that is about 8x less CPU per frame (0.075 -> 0.009 s at 320x240, measured)
+        self.render_fast = render_fast
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.control_dt)}
 
         self.model = mujoco.MjModel.from_xml_string(scene_xml(self.config))
@@ -416,10 +417,12 @@ class ArterEnv(gym.Env):
         """An RGB frame (H, W, 3) uint8 from a named camera, whatever the render_mode."""
         if self._renderer is None:
             ensure_headless_renderer()
+            if self.render_fast:
+                self.model.vis.quality.offsamples = 0
             self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
             flags = self._renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.render_shadows
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self.render_shadows
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not self.render_fast
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = not self.render_fast
         self._renderer.update_scene(self.data, camera=camera or self.camera)
         return self._renderer.render()
 

@@ -27,7 +27,10 @@ class VideoSettings(BaseModel):
         "control_rate * speedup / fps control steps (at most every step).",
     )
     camera: str = Field("track", description="MJCF camera name (track: side view, front).")
-    shadows: bool = Field(False, description="Shadows and reflections (slower software rendering).")
+    fast: bool = Field(
+        True, description="Render without shadows, reflections and anti-aliasing (about 8x "
+        "less CPU with software rendering); false for nicer frames."
+    )
     sheet_frames: int = Field(12, ge=0, le=60, description="Frames in demo_XXX_sheet.png (0: none).")
     sheet_columns: int = Field(4, ge=1, le=12)
 

@@ -29,7 +29,7 @@ def open_env(job: DemoJob) -> Any:
     os.environ.setdefault("LP_NUM_THREADS", "1")
 
     env = ArterEnv(job.env_config, render_width=job.video["width"], render_height=job.video["height"],
-                   render_shadows=job.video["shadows"])
+                   render_fast=job.video["fast"])
     env.reset(seed=job.seed, options={"base_offset": job.base_offset})
     return env
 

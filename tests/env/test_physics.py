@@ -188,3 +188,19 @@ def test_diverging_physics_ends_the_episode_with_a_flag(env):
     obs, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape))
     assert terminated and info["diverged"] and info["reason"] == "diverged"
     assert np.isfinite(obs).all() and reward == 0.0
+
+
+def test_render_gives_rgb_frames_of_the_scene():
+    env = ArterEnv(render_mode="rgb_array", render_width=96, render_height=64)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8
+    assert frame.std() > 10  # a picture, not a blank buffer
+    fast = ArterEnv(render_width=96, render_height=64, render_fast=True)
+    fast.reset(seed=0)
+    assert fast.render() is None  # no render_mode
+    quick = fast.render_frame()
+    # same scene and camera: the fast frame differs only by shading details
+    assert np.abs(quick.astype(int) - frame.astype(int)).mean() < 40
+    env.close()
+    fast.close()
