@@ -1,7 +1,8 @@
 """Benchmark: segmenting one 600-step x 64-feature demonstration into a 3-layer tree.
 
 Target (issue #5): at most 1 s on one core for the default configuration. The log is a
-synthetic Table A.5 demonstration cut to 600 steps, with 64 observation features and the
+synthetic Table A.5 demonstration cut to 600 steps, with 64 observation features (all but the
+orientation quaternion) and the
 23 action columns a record log also has (the default level 3 reads the actions). Prints
 each configuration's best-of-N time and its ratio to a one-shot ruptures PELT (l2, jump 1)
 over the 64 features, measured in the same run; ``--json`` prints one JSON object instead.
@@ -32,11 +33,19 @@ from stages.segment.synthetic import synthetic_demo
 STEPS, FEATURES, DT = 600, 64, 0.2
 
 
+def benchmark_features() -> list[str]:
+    """64 of the env's 68 features: all but the orientation quaternion (roll/pitch stay)."""
+    columns = [f for f in feature_names() if not f.startswith("base_q")]
+    if len(columns) != FEATURES:
+        raise RuntimeError(f"expected {FEATURES} features, got {len(columns)}")
+    return columns
+
+
 def benchmark_log() -> pd.DataFrame:
     frame, _ = synthetic_demo(seed=0, duration_range=(24, 36))
     if len(frame) < STEPS:
         raise RuntimeError(f"synthetic demo has {len(frame)} steps, need {STEPS}")
-    columns = feature_names()[:FEATURES]
+    columns = benchmark_features()
     return frame.iloc[:STEPS][["step", "time", *columns, *action_names()]].reset_index(drop=True)
 
 
@@ -54,10 +63,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--csv", help="time a recorded demonstration log instead (all its columns)")
     args = parser.parse_args()
 
-    frame = benchmark_log()
-    features_only = feature_names()[:FEATURES]
+    frame = pd.read_csv(args.csv) if args.csv else benchmark_log()
+    features_only = benchmark_features()
     every_column = [
         {"features": features_only, "n_bkps": 2},
         {"features": features_only, "n_bkps": 2},
@@ -85,7 +95,8 @@ def main() -> None:
             }
         )
     result = {
-        "steps": STEPS,
+        "log": args.csv or "synthetic",
+        "steps": len(frame),
         "features": FEATURES,
         "repeats": args.repeats,
         "baseline": {"name": "pelt_one_shot_l2_jump1", "seconds": base_s},
@@ -94,7 +105,10 @@ def main() -> None:
     if args.json:
         print(json.dumps(result))
         return
-    print(f"{STEPS} steps x {FEATURES} features, best of {args.repeats}, one core")
+    print(
+        f"{result['log']}: {len(frame)} steps x {frame.shape[1] - 2} columns, "
+        f"best of {args.repeats}, one core"
+    )
     print(f"{'baseline pelt one-shot (l2, jump 1)':40s} {base_s * 1000:8.1f} ms   1.00x")
     for row in rows:
         print(
