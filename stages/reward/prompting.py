@@ -152,7 +152,11 @@ def build_prompt(template: str, leaf: LeafTask, robot_description: str, glossary
 # -- extraction -------------------------------------------------------------------------------
 
 _FENCE = re.compile(r"```[a-zA-Z]*\n?(.*?)(?:```|$)", re.DOTALL)
-_ASSIGNED = re.compile(r"^\s*(?:(?:reward|r|R)\s*=|return\s)\s*(.+)$", re.MULTILINE)
+# "reward = ...", "1. Reward = ...", "- R = ...", "return ...", "The reward is ..."
+_ASSIGNED = re.compile(
+    r"^\s*(?:[-*]|\d+[.)])?\s*(?:(?:the\s+)?(?:reward|r)\s*(?:=|is\b)|return\s)\s*(.+)$",
+    re.MULTILINE | re.IGNORECASE,
+)
 _INLINE = re.compile(r"`([^`\n]+)`")
 _NAMESPACES = {"np", "numpy", "math", "torch"}
 _FUNCTION_ALIASES = {"fabs": "abs", "absolute": "abs", "minimum": "min", "maximum": "max"}

@@ -87,6 +87,11 @@ def test_extracts_first_line_assignment_and_inline_code():
         == "base_z - prev_base_z"
     assert pick_expression("Use `q_boom - prev_q_boom` as reward.", NAMES, GROUPS)[0] \
         == "q_boom - prev_q_boom"
+    assert pick_expression("1. Reward = 2.0 * (base_x - prev_base_x)", NAMES, GROUPS)[0] \
+        == "2.0 * (base_x - prev_base_x)"
+    assert pick_expression("Sure.\nThe reward is abs(base_vx) - 1.", NAMES, GROUPS)[0] \
+        == "abs(base_vx) - 1"
+    assert pick_expression("The robot moves its arm.", NAMES, GROUPS)[0] is None
 
 
 def test_cut_off_code_still_yields_its_complete_part():
