@@ -18,8 +18,9 @@ ARTER env does; :class:`HiroBackend` is the train-stage backend that runs it on 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -27,11 +28,22 @@ from torch import nn
 
 from stages.base import StageContext, StageError, StageOutput
 from stages.train.hrl_common import (
-    Checkpointer, NumpyMLP, ReplayStore, RunLog, TwinQ, adam, check_same_model, configure_torch,
-    env_rng_state, mlp, polyak_update, rng_state, set_env_rng_state, set_rng_state,
+    Checkpointer,
+    NumpyMLP,
+    ReplayStore,
+    RunLog,
+    TwinQ,
+    adam,
+    check_same_model,
+    configure_torch,
+    env_rng_state,
+    mlp,
+    polyak_update,
+    rng_state,
+    set_env_rng_state,
+    set_rng_state,
 )
 from stages.train.hrl_config import HiroTrainConfig
-
 
 # ---------------------------------------------------------------- TD3, one level
 
@@ -159,7 +171,7 @@ class HiroAgent:
         import gymnasium as gym
 
         if not isinstance(env.action_space, gym.spaces.Box):
-            raise ValueError(f"HIRO needs a Box action space, got {env.action_space}")
+            raise ValueError(f"HIRO needs a Box action space, got {env.action_space}")  # noqa: TRY004
         configure_torch(config.torch_threads)
         self.env, self.config, self.seed = env, config, seed
         self.obs_dim = int(np.prod(env.observation_space.shape))
@@ -174,9 +186,9 @@ class HiroAgent:
         self.high_every = config.high_train_every or config.c
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        td3 = dict(hidden=config.hidden, gamma=config.gamma, tau=config.tau,
-                   policy_delay=config.policy_delay, target_noise=config.target_noise,
-                   target_noise_clip=config.target_noise_clip)
+        td3 = {"hidden": config.hidden, "gamma": config.gamma, "tau": config.tau,
+                   "policy_delay": config.policy_delay, "target_noise": config.target_noise,
+                   "target_noise_clip": config.target_noise_clip}
         self.low = TD3(self.obs_dim + self.k, self.act_dim, lr=config.low_lr, **td3)
         self.high = TD3(self.obs_dim, self.k, lr=config.high_lr, **td3)
         x_dim = self.obs_dim + self.k
@@ -212,7 +224,7 @@ class HiroAgent:
     # -- training -------------------------------------------------------------
 
     def learn(self, total_steps: int, folder: Path | None = None,
-              callback: Callable[[int], None] | None = None) -> "HiroAgent":
+              callback: Callable[[int], None] | None = None) -> HiroAgent:
         """Train until ``total_steps`` env steps in all (counting steps of a resumed run).
 
         :param folder: where checkpoints/ and tensorboard/ go; None keeps nothing on disk.
@@ -381,7 +393,7 @@ class HiroAgent:
                     "low_actor": self.low.actor.state_dict(),
                     "high_actor": self.high.actor.state_dict()}, path)
 
-    def controller(self) -> "HiroController":
+    def controller(self) -> HiroController:
         return HiroController(self)
 
 

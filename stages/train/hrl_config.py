@@ -46,7 +46,7 @@ class _RunSettings(BaseModel):
     torch_threads: int = Field(1, ge=1, description="torch intra-op threads (1 is fastest here).")
 
     @model_validator(mode="after")
-    def _check_hidden(self) -> "_RunSettings":
+    def _check_hidden(self) -> _RunSettings:
         if any(h < 1 for h in self.hidden):
             raise ValueError("hidden: every layer size must be >= 1")
         return self
@@ -102,7 +102,7 @@ class HiroTrainConfig(_RunSettings):
     off_policy_correction: bool = Field(True, description="Relabel high-level goals (HIRO's key).")
 
     @model_validator(mode="after")
-    def _check_subgoals(self) -> "HiroTrainConfig":
+    def _check_subgoals(self) -> HiroTrainConfig:
         if len(self.subgoal_scale) != len(self.subgoal_features):
             raise ValueError(
                 f"subgoal_scale has {len(self.subgoal_scale)} values for "

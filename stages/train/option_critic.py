@@ -26,8 +26,9 @@ train-stage backend that runs it on ARTER with the action discretization of §6.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -35,8 +36,17 @@ from torch import nn
 
 from stages.base import StageContext, StageOutput
 from stages.train.hrl_common import (
-    Checkpointer, NumpyMLP, RunLog, adam, check_same_model, configure_torch, env_rng_state, mlp, rng_state,
-    set_env_rng_state, set_rng_state,
+    Checkpointer,
+    NumpyMLP,
+    RunLog,
+    adam,
+    check_same_model,
+    configure_torch,
+    env_rng_state,
+    mlp,
+    rng_state,
+    set_env_rng_state,
+    set_rng_state,
 )
 from stages.train.hrl_config import OptionCriticTrainConfig
 
@@ -183,7 +193,7 @@ class OptionCriticAgent:
     # -- training -------------------------------------------------------------
 
     def learn(self, total_steps: int, folder: Path | None = None,
-              callback: Callable[[int], None] | None = None) -> "OptionCriticAgent":
+              callback: Callable[[int], None] | None = None) -> OptionCriticAgent:
         """Train until ``total_steps`` env steps in all (counting steps of a resumed run).
 
         :param folder: where checkpoints/ and tensorboard/ go; None keeps nothing on disk.
@@ -337,7 +347,7 @@ class OptionCriticAgent:
                     "obs_dim": self.obs_dim, "components": self.components,
                     "net": self.net.state_dict()}, path)
 
-    def controller(self, seed: int = 0) -> "OptionCriticController":
+    def controller(self, seed: int = 0) -> OptionCriticController:
         return OptionCriticController(self, seed)
 
 

@@ -14,17 +14,17 @@ from pydantic import ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from toy_tasks import PointMassWall, RandomController  # noqa: E402
+from toy_tasks import PointMassWall, RandomController
 
-from stages.base import StageContext, StageError  # noqa: E402
-from stages.train.hiro import HiroAgent, HiroBackend  # noqa: E402
-from stages.train.hrl_common import run_episode  # noqa: E402
-from stages.train.hrl_config import HiroTrainConfig  # noqa: E402
+from stages.base import StageContext, StageError
+from stages.train.hiro import HiroAgent, HiroBackend
+from stages.train.hrl_common import run_episode
+from stages.train.hrl_config import HiroTrainConfig
 
 
 def point_mass_config(**overrides) -> HiroTrainConfig:
-    settings = dict(subgoal_features=["x", "y"], subgoal_scale=[0.5, 0.5], hidden=[64, 64],
-                    learning_starts=500, progress_bar=False)
+    settings = {"subgoal_features": ["x", "y"], "subgoal_scale": [0.5, 0.5], "hidden": [64, 64],
+                    "learning_starts": 500, "progress_bar": False}
     return HiroTrainConfig(**{**settings, **overrides})
 
 

@@ -14,14 +14,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from toy_tasks import RandomController  # noqa: E402
+from toy_tasks import RandomController
 
-from stages.base import StageContext  # noqa: E402
-from stages.train.hrl_common import run_episode  # noqa: E402
-from stages.train.hrl_config import OptionCriticTrainConfig  # noqa: E402
-from stages.train.option_critic import OptionCriticAgent, OptionCriticBackend, OptionStats  # noqa: E402
+from stages.base import StageContext
+from stages.train.hrl_common import run_episode
+from stages.train.hrl_config import OptionCriticTrainConfig
+from stages.train.option_critic import OptionCriticAgent, OptionCriticBackend, OptionStats
 
-CARTPOLE = dict(hidden=[64, 64], lr=1e-3, epsilon_decay_steps=5000, rollout_length=32, progress_bar=False)
+CARTPOLE = {"hidden": [64, 64], "lr": 1e-3, "epsilon_decay_steps": 5000, "rollout_length": 32, "progress_bar": False}
 
 
 def params(agent: OptionCriticAgent) -> list[torch.Tensor]:

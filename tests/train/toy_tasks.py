@@ -6,7 +6,7 @@ subgoal path is the one used on the robot.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +22,7 @@ class PointMassWall(gym.Env):
     or ``-1`` until reached (sparse); the episode ends within ``goal_radius`` of the goal.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
     wall_half_width = 0.05
 
     def __init__(self, max_steps: int = 100, step_size: float = 0.05, gap_y: float = 0.4,
