@@ -98,7 +98,7 @@ class OptionCriticNet(nn.Module):
         def evaluate(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             h = trunk(obs)
             (wq, bq), (wb, bb), (wp, bp) = heads
-            beta = 1.0 / (1.0 + np.exp(-(h @ wb + bb)))
+            beta = 0.5 * (1.0 + np.tanh(0.5 * (h @ wb + bb)))  # the sigmoid, without exp overflow
             return h @ wq + bq, beta, (h @ wp + bp).reshape(shape) + mask
 
         return evaluate
