@@ -104,9 +104,13 @@ def segment_demo(job: dict[str, Any]) -> dict[str, Any]:
     if config.baseline.enabled:
         baseline = baseline_tree(frame, config.baseline, config.min_size, dt)
     if truth is not None:
-        if truth.end != len(frame):
+        if truth.end > len(frame):
             raise StageError(
                 f"{demo_id}: ground truth spans {truth.end} steps but the log has {len(frame)} rows"
+            )
+        if truth.end < len(frame):
+            notes.append(
+                f"{demo_id}: ground truth covers steps 0-{truth.end} of {len(frame)}: scored there"
             )
         out["scores"] = evaluation.score_tree(tree, truth, config.margin)
         if baseline is not None:

@@ -74,17 +74,18 @@ def score_points(predicted: list[int], truth: list[int], margin: int) -> dict[st
 def score_tree(
     predicted: SegmentNode, truth: SegmentNode, margin: int, layers: int | None = None
 ) -> list[dict[str, float]]:
-    """Per-layer scores, layer 1 first; ``layers`` defaults to the ground truth's depth."""
+    """Per-layer scores, layer 1 first; ``layers`` defaults to the ground truth's depth.
+
+    Only the span the ground truth covers is judged: predicted points at or after its end
+    (the log of a failed demonstration can run past its last phase) are left out.
+    """
     layers = tree_depth(truth) if layers is None else layers
-    return [
-        {
-            "layer": layer,
-            **score_points(
-                layer_change_points(predicted, layer), layer_change_points(truth, layer), margin
-            ),
-        }
-        for layer in range(1, layers + 1)
-    ]
+    rows = []
+    for layer in range(1, layers + 1):
+        predicted_points = [p for p in layer_change_points(predicted, layer) if p < truth.end]
+        true_points = layer_change_points(truth, layer)
+        rows.append({"layer": layer, **score_points(predicted_points, true_points, margin)})
+    return rows
 
 
 def average_layers(per_demo: list[list[dict[str, float]]]) -> list[dict[str, float]]:

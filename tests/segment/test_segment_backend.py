@@ -91,3 +91,22 @@ def test_short_and_constant_logs_become_single_node_trees(tmp_path) -> None:
         assert tree.children == [] and tree.end == steps
     assert any("demo_006: 4 steps is under two minimum segments" in m for m in messages)
     assert any("demo_007: no change point found" in m for m in messages)
+
+
+def test_ground_truth_shorter_or_longer_than_the_log(tmp_path) -> None:
+    frame, truth = synthetic_demo(8)
+    cut = truth.children[1].end  # a failed demo: phases 1 and 2 ran, the log goes on
+    partial = truth.model_copy(update={"end": cut, "children": truth.children[:2]})
+    config = RupturesSegmentConfig.model_validate({**SYNTHETIC_RUPTURES, "plot": False})
+    ctx = record_context(tmp_path, config, seeds=[8], frames={8: (frame, partial)})
+    messages: list[str] = []
+    ctx.log = messages.append
+    out = load_backend(BACKENDS, "ruptures")(config).run(ctx)
+    layer1 = out.metrics["layers"][0]
+    # truth: the 1|2 boundary only; the predicted 2|3 boundary at the cut is not judged
+    assert (layer1["n_true"], layer1["n_pred"], layer1["f1"]) == (1, 1, 1.0)
+    assert any(f"ground truth covers steps 0-{cut}" in m for m in messages)
+    longer = truth.model_copy(update={"end": len(frame) + 5})
+    ctx = record_context(tmp_path / "b", config, seeds=[8], frames={8: (frame, longer)})
+    with pytest.raises(StageError, match=r"ground truth spans \d+ steps but the log has"):
+        load_backend(BACKENDS, "ruptures")(config).run(ctx)
