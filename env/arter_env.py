@@ -11,7 +11,8 @@ Observations: the named features of :mod:`env.features`, raw values computed fro
 config (values beyond a bound are clipped). ``features`` maps each name to its index.
 
 Episodes end on: leaving the slab ("fell"), tilting beyond ``max_tilt_deg`` ("tipped"),
-a forbidden part touching the obstacle ("collision"), standing at the goal ("goal"), or
+a forbidden part touching the obstacle ("collision"), standing at the goal for
+``goal_hold_s`` ("goal"; counted from the episode start or the restored state), or
 NaN/diverging physics ("diverged", with ``info["diverged"] = True``); they are truncated
 at ``max_steps`` ("time_limit"). Contacts are checked at the end of each control step.
 """
@@ -101,6 +102,7 @@ class ArterEnv(gym.Env):
         self._external: dict[str, float] = {j: 0.0 for j in self.config.external_joints}
         self._reward = AdaptiveReward(self.config.reward)
         self._steps = 0
+        self._goal_steps = 0
         self._last_obs = np.zeros(len(self.feature_names), dtype=np.float32)
 
     # ------------------------------------------------------------------ model indexing
@@ -326,6 +328,7 @@ class ArterEnv(gym.Env):
             self._external[j] = 0.0
         self._reward.reset()
         self._steps = 0
+        self._goal_steps = 0
         self._warnings = self._warning_count()
         obs = self.normalize(self.raw_features())
         self._last_obs = obs
@@ -404,7 +407,11 @@ class ArterEnv(gym.Env):
         speed = math.hypot(raw[f["base_vx"]], raw[f["base_vy"]])
         max_speed = self.config.goal_max_speed
         if dist < self.config.goal_radius and (max_speed is None or speed < max_speed):
-            return "goal"
+            self._goal_steps += 1
+            if self._goal_steps * self.config.control_dt >= self.config.goal_hold_s - 1e-9:
+                return "goal"
+        else:
+            self._goal_steps = 0
         return None
 
     # ------------------------------------------------------------------ rendering

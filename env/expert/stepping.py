@@ -272,8 +272,13 @@ class SteppingExpert:
     def _drive_profile(
         self, remaining: Callable[[], float], cruise: float, phase: str, axle: str = "both",
         wheels: tuple[str, ...] = WHEEL_JOINTS, slow: float = 0.05, tol: float = 0.02,
+        end_when_slow: bool = False,
     ) -> Iterator[None]:
-        """One of accelerate / keep / decelerate toward ``remaining() == 0`` (metres)."""
+        """One of accelerate / keep / decelerate toward ``remaining() == 0`` (metres).
+
+        Decelerating never goes below ``slow``; with ``end_when_slow`` it ends once the
+        machine is that slow near the target, leaving the final stop to the next phase.
+        """
         a = self.s.accel * self.timing
         cruise = cruise * self.timing
         while True:
@@ -289,7 +294,7 @@ class SteppingExpert:
                     return
                 v = cruise
             else:
-                if d <= tol or (slow > 0.05 and v_now <= slow and d < 0.3):
+                if d <= tol or (end_when_slow and v_now <= slow and d < 0.3):
                     return
                 v = max(slow, min(cruise, v_brake))
             self.drive(v, wheels)
@@ -522,7 +527,7 @@ class SteppingExpert:
             "3.2.1": lambda: self._drive_profile(self.goal_gap, s.cruise_speed, "accelerate"),
             "3.2.2": lambda: self._drive_profile(self.goal_gap, s.cruise_speed, "keep"),
             "3.2.3": lambda: self._drive_profile(self.goal_gap, s.cruise_speed, "decelerate",
-                                                 slow=s.goal_slow_speed),
+                                                 slow=s.goal_slow_speed, end_when_slow=True),
             "3.3": self.p_goal_stop,
         }
 

@@ -204,3 +204,22 @@ def test_render_gives_rgb_frames_of_the_scene():
     assert np.abs(quick.astype(int) - frame.astype(int)).mean() < 40
     env.close()
     fast.close()
+
+
+def test_goal_counts_after_standing_there_for_goal_hold_s():
+    cfg = EnvConfig(obstacle={"x": -4.0}, goal_x=0.5, goal_hold_s=1.0)
+    env = ArterEnv(cfg)
+    env.reset(seed=0)
+    ends = []
+    for _ in range(8):
+        _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape))
+        ends.append(info.get("reason") if terminated else None)
+        if terminated:
+            break
+    assert ends == [None] * 4 + ["goal"]  # 5 control steps of 0.2 s at rest within 1 m
+    moving = ArterEnv(EnvConfig(obstacle={"x": -4.0}, goal_x=0.5, goal_hold_s=0.0, goal_max_speed=0.1))
+    moving.reset(seed=0)
+    a = _command(moving, **{w: 0.5 for w in WHEEL_JOINTS})
+    for _ in range(3):
+        _, _, terminated, _, info = moving.step(a)
+        assert not terminated  # too fast to count as standing at the goal
