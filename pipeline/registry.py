@@ -83,12 +83,6 @@ def register_backend(
     return entry
 
 
-def unregister_backend(stage: str, name: str) -> None:
-    global _generation
-    _registered[stage].pop(name, None)
-    _generation += 1
-
-
 def _load_plugins() -> None:
     for module in filter(None, (m.strip() for m in os.environ.get(PLUGINS_ENV, "").split(","))):
         if module not in _plugins_loaded:
