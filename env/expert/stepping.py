@@ -49,7 +49,7 @@ REAR_STEERING = ("rear_left_steering", "rear_right_steering")
 ARM = ("boom", "dipper", "telescope", "shovel")
 
 MOVED_THRESHOLD = 0.03  # rad or m of travel within a leaf for a joint to count as moved
-WHEEL_MOVED_THRESHOLD = 1.0  # rad of wheel rotation
+WHEEL_MOVED_THRESHOLD = 0.3  # rad of wheel rotation (0.19 m of travel)
 
 
 @dataclass

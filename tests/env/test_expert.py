@@ -132,7 +132,9 @@ def test_leaf_parts_are_what_the_phase_moves(crossing):
     tree = SegmentNode.model_validate(result.tree)
     parts = {leaf.id: set(leaf.parts) for leaf in tree.leaves()}
     assert "legs" in parts["1.1"]  # rising to the high stance
-    assert parts["1.2.2"] >= {"wheels"} and "cabin" not in parts["1.2.2"]
+    for leaf in ("1.2.1", "1.2.2", "1.2.3", "3.2.1", "3.2.2", "3.2.3"):  # driving phases
+        assert "wheels" in parts[leaf] and "cabin" not in parts[leaf], leaf
+    assert "wheels" not in parts["1.3"]  # standing braked
     assert {"boom", "dipper", "shovel"} <= parts["2.1.1"] and "wheels" not in parts["2.1.1"]
     assert "legs" in parts["2.1.2"]  # the front legs lift
     assert {"wheels", "boom"} <= parts["2.1.3"]  # rear wheels drive while the arm follows
