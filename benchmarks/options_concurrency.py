@@ -3,7 +3,8 @@
 Records a short scripted demonstration in the real ArterEnv (4 segments, the train tests'
 demo), plans the options exactly as the ``options`` backend does, then trains the same
 jobs twice: serially in this process and through a 2-process pool. Prints the wall-clock
-ratio (target >= 1.6x on 2 free cores) and checks that every option's results (cloning
+ratio (target >= 1.6x on 2 free cores; on a machine shared with other jobs two processes
+also get two shares of the CPU, so the ratio can exceed the core count) and checks that every option's results (cloning
 loss, success rates, final policy weights) are identical.
 
     .venv/bin/python benchmarks/options_concurrency.py [--ppo-steps 512] [--json]
@@ -77,6 +78,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         serial_dir, pool_dir = Path(tmp) / "serial", Path(tmp) / "pool"
         serial_jobs, pool_jobs = make_jobs(serial_dir, config), make_jobs(pool_dir, config)
+
+        # import SB3/torch first, so neither side pays the (seconds-long) first import
+        import stable_baselines3  # noqa: F401
+        import torch._dynamo  # noqa: F401  (the first Adam() imports it)
+        from stable_baselines3.common.monitor import Monitor  # noqa: F401
 
         t = time.perf_counter()
         serial = [train_option(job) for job in serial_jobs]
