@@ -66,9 +66,12 @@ class HiroTrainConfig(_RunSettings):
         default_factory=lambda: [2.0, 0.5, 0.3],
         description="Largest relative subgoal per feature, raw units (one per subgoal feature).",
     )
-    batch_size: int = Field(128, ge=1, description="Low-level TD3 minibatch.")
+    batch_size: int = Field(
+        256, ge=1, description="Low-level TD3 minibatch (256 every 4 steps costs ~0.6x of 128 "
+        "every 2 steps for the same samples per step: the update is overhead-bound on a CPU).",
+    )
     high_batch_size: int = Field(
-        64, ge=1, description="High-level minibatch; each item is relabelled over c steps and "
+        32, ge=1, description="High-level minibatch; each item is relabelled over c steps and "
         "all candidates, which makes it the costliest part of HIRO's update.",
     )
     buffer_size: int = Field(200_000, ge=1, description="Low-level replay capacity (transitions).")
@@ -81,7 +84,7 @@ class HiroTrainConfig(_RunSettings):
     target_noise_clip: float = Field(0.5, ge=0)
     low_noise: float = Field(0.2, ge=0, description="Low-level exploration noise std, in [-1, 1].")
     high_noise: float = Field(0.3, ge=0, description="Subgoal exploration noise std, in [-1, 1].")
-    train_every: int = Field(2, ge=1, description="Low-level: update every N env steps...")
+    train_every: int = Field(4, ge=1, description="Low-level: update every N env steps...")
     gradient_steps: int = Field(1, ge=1, description="...with this many gradient steps.")
     high_train_every: int | None = Field(
         None, ge=1, description="High-level: update every N env steps (default: c)."
