@@ -203,11 +203,12 @@ class BaselineConfig(BaseModel):
 
 
 # Defaults tuned on 10 seeded scripted-expert demonstrations (record stage, manifest seed
-# 0) and checked on 10 others (seed 1); see the stage's README section for the table.
+# 0) and checked on 10 others (seeds 1 and 2); see the stage's README section for the table.
 # Level 1: where the arm (boom, dipper, telescope, shovel) is first and last commanded:
-# reach the obstacle / pass it / reach the goal. Level 2: driving and lifted wheels split each
-# phase. Level 3: the expert's commands (actions) of every part but the steering, with an
-# RBF kernel cost (robust to ramps within a phase).
+# reach the obstacle / pass it / reach the goal. Level 2: driving speed, lifted wheels and
+# whether the shovel moves horizontally in the world split each phase. Level 3: the
+# expert's commands (actions) of every part but the steering, plus the wheel commands'
+# rate of change (accelerate / keep speed / decelerate), with an RBF kernel cost.
 ARM = ["part:boom", "part:dipper", "part:telescope", "part:shovel"]
 ARM_COMMANDS = ["part_a:boom", "part_a:dipper", "part_a:telescope", "part_a:shovel"]
 COMMANDS = [
@@ -228,13 +229,35 @@ LIFTED_CHANNELS = [
     ChannelGroup(features=["group:front_clearances"], **LIFTED),
     ChannelGroup(features=["group:rear_clearances"], **LIFTED),
 ]
+# "The shovel moves horizontally in the world" (its x distance to the obstacle changes by
+# over 0.1 m/s): the rear pass (2.3) begins when the arm, posed behind, stops travelling
+# and only descends; the lifted-wheel channels alone would put that boundary at the lift.
+SHOVEL_TRAVELS = ChannelGroup(
+    features=["obstacle_dx_shovel"],
+    presmooth=3,
+    transform="abs_diff",
+    scale="none",
+    active_above=0.1,
+    combine="max",
+    weight=2.5,
+)
+# Level 3: the wheel commands' rate of change in units of its noise, smoothed over 9 steps
+# (1.8 s): positive while accelerating, zero at cruise, negative while decelerating, so the
+# short speed sub-phases show as level shifts rather than ramps.
+WHEEL_COMMAND_RATE = ChannelGroup(
+    features=["part_a:wheels"], presmooth=9, transform="diff", scale="noise", weight=0.4
+)
 
 
 def default_ruptures_levels() -> list[RupturesLevel]:
     return [
         RupturesLevel(features=ARM_COMMANDS, **ARM_COMMANDED, n_bkps=2),
-        RupturesLevel(features=["base_vx"], more_channels=LIFTED_CHANNELS, n_bkps=2),
-        RupturesLevel(features=COMMANDS, cost="rbf", penalty=6.0),
+        RupturesLevel(
+            features=["base_vx"], more_channels=[*LIFTED_CHANNELS, SHOVEL_TRAVELS], n_bkps=2
+        ),
+        RupturesLevel(
+            features=COMMANDS, more_channels=[WHEEL_COMMAND_RATE], cost="rbf", penalty=6.0
+        ),
     ]
 
 

@@ -53,7 +53,8 @@ def test_default_config_on_an_expert_demonstration(expert_record) -> None:
     assert [c.id for c in tree.children] == ["1", "2", "3"]
     f1 = [layer["f1"] for layer in out.metrics["layers"]]
     baseline = [layer["f1"] for layer in out.metrics["baseline"]["layers"]]
-    # measured on this demo (expert of 18:50 UTC): 1.00 / 0.75 / 0.76; baseline 0.12 / 0.35 / 0.62
-    assert f1[0] == 1.0 and f1[1] >= 0.7 and f1[2] >= 0.65, f1
+    # measured on this demo (expert of c93052f/9eb4b46, shovel-travel and wheel-command-rate
+    # channels): 1.00 / 0.75 / 0.88; baseline 0.12 / 0.35 / 0.62
+    assert f1[0] == 1.0 and f1[1] >= 0.7 and f1[2] >= 0.8, f1
     assert all(ours > base for ours, base in zip(f1, baseline, strict=True)), (f1, baseline)
     assert ctx.abs(out.artifacts["plot_demo_000"]).stat().st_size > 10_000
