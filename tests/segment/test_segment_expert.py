@@ -10,6 +10,7 @@ from env.config import EnvConfig
 from stages.base import StageContext, load_backend
 from stages.segment import BACKENDS
 from stages.segment.config import RupturesSegmentConfig
+from stages.segment.evaluation import layer_change_points
 from stages.types import SegmentNode
 
 
@@ -57,4 +58,16 @@ def test_default_config_on_an_expert_demonstration(expert_record) -> None:
     # channels): 1.00 / 0.75 / 0.88; baseline 0.12 / 0.35 / 0.62
     assert f1[0] == 1.0 and f1[1] >= 0.7 and f1[2] >= 0.8, f1
     assert all(ours > base for ours, base in zip(f1, baseline, strict=True)), (f1, baseline)
+    truth = SegmentNode.model_validate(record["data"]["demos"][0]["ground_truth"])
+    starts = {node.id: node.start for node in truth.walk()}
+
+    def found(layer: int, node_id: str) -> bool:
+        return any(
+            abs(p - starts[node_id]) <= config.margin for p in layer_change_points(tree, layer)
+        )
+
+    # the shovel-travel channel times the rear pass (the arm stops travelling, before the lift)
+    assert found(2, "2.3"), (layer_change_points(tree, 2), starts["2.3"])
+    # the wheel-command-rate channel finds where both drives start to decelerate
+    assert found(3, "1.2.3") and found(3, "3.2.3"), layer_change_points(tree, 3)
     assert ctx.abs(out.artifacts["plot_demo_000"]).stat().st_size > 10_000
