@@ -444,7 +444,8 @@ class OptionsBackend:
                                 eval_seeds, None)
             wall["ppo"] = time.perf_counter() - t
 
-        artifacts: dict[str, str] = {}
+        artifacts: dict[str, str] = {}  # paths only: the pipeline checks each one
+        best_controller = None
         # The best hierarchical episode, re-run with rendering.
         if cfg.evaluation.video:
             t = time.perf_counter()
@@ -463,7 +464,7 @@ class OptionsBackend:
             video = out_dir / "best_episode.mp4"
             filmed = evaluate_task(make_env, controller, [seed], max_steps, video, video_fps=2.0 / EnvConfig.model_validate(env_config).control_dt)
             artifacts["best_episode"] = ctx.rel(filmed["video"])
-            artifacts["best_episode_controller"] = name
+            best_controller = name
             wall["video"] = time.perf_counter() - t
 
         option_results = {p.node.id: _option_summary(p) for p in plans}
@@ -508,6 +509,7 @@ class OptionsBackend:
                           "total": budget, "ppo": budget if ppo is not None else 0},
             "summaries": {k: None if v is None else v["summary"] for k, v in evaluation.items()},
             "wall_s": {k: round(v, 1) for k, v in wall.items()},
+            "best_episode_controller": best_controller,
         }
         node_updates = {demo["demo_id"]: {
             **{p.node.id: {"option": {**option_results[p.node.id], "policy": ctx.rel(p.policy),

@@ -114,5 +114,6 @@ def test_options_backend_learns_options_and_reports_everything(tmp_path: Path) -
         assert option["trained"] and 0.0 <= option["success"] <= 1.0
         assert option["bc_success"] is not None and option["ppo_success"] is not None
         assert ctx.abs(option["policy"]).exists() and ctx.abs(option["curve"]).exists()
-    for key in ("option_curves", "high_level", "ppo_policy", "evaluation"):
-        assert ctx.abs(out.artifacts[key]).exists(), key
+    for key, path in out.artifacts.items():  # artifacts are files the pipeline can check
+        assert ctx.abs(path).exists(), key
+    assert {"option_curves", "high_level", "ppo_policy", "evaluation"} <= set(out.artifacts)
