@@ -88,6 +88,7 @@ class ArterEnv(gym.Env):
         self.feature_names: list[str] = feature_names(self.config)
         self.features: dict[str, int] = {n: i for i, n in enumerate(self.feature_names)}
         self.action_names: list[str] = action_names(self.config)
+        self._index_features()
         self.controlled_joints: list[str] = self.config.controlled_joints
         self._bounds_lo, self._bounds_hi = self._feature_bounds()
 
@@ -139,6 +140,25 @@ class ArterEnv(gym.Env):
             self._qpos_rest[self._qpos[j]] = JOINT_SPECS[j].rest
         x0, x1 = slab_x_range(self.config)
         self._slab = (x0, x1, self.config.slab_width / 2)
+        # MuJoCo's instability detectors: on these it resets the data itself, so the counter
+        # may be the only trace of a blow-up
+        self._bad_state_warnings = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS,
+                                                     mujoco.mjtWarning.mjWARN_BADQVEL,
+                                                     mujoco.mjtWarning.mjWARN_BADQACC)]
+
+    def _index_features(self) -> None:
+        """Slots of the observation filled straight from qpos / qvel / clearances (vectorized)."""
+        names = self.feature_names
+        q = [(i, self._qpos[n[2:]]) for i, n in enumerate(names) if n.startswith("q_")]
+        dq = [(i, self._dof[n[3:]]) for i, n in enumerate(names) if n.startswith("dq_")]
+        cl = [(i, WHEEL_JOINTS.index(n[: -len("_clearance")])) for i, n in enumerate(names)
+              if n.endswith("_clearance")]
+        self._q_slots, self._q_adr = (np.array(x, dtype=int) for x in zip(*q))
+        self._dq_slots, self._dq_adr = (np.array(x, dtype=int) for x in zip(*dq))
+        self._cl_slots, self._cl_idx = (np.array(x, dtype=int) for x in zip(*cl))
+        self._named_slots = [(self.features[n], n) for n in (
+            "base_roll", "base_pitch", "shovel_dx", "shovel_dy", "shovel_h", "obstacle_dx_front",
+            "obstacle_dx_rear", "obstacle_dx_shovel", "goal_dx")]
 
     def joint_qpos(self, joint: str) -> float:
         return float(self.data.qpos[self._qpos[joint]])
@@ -235,17 +255,15 @@ class ArterEnv(gym.Env):
             "goal_dx": self.config.goal_x - base[0],
         }
         out = np.empty(len(self.feature_names))
-        out[:13] = np.concatenate([qpos[:3], qvel[:3], qpos[3:7], qvel[3:6]])
-        clearances = self.wheel_clearances()
-        for i, name in enumerate(self.feature_names[13:], start=13):
-            if name in values:
-                out[i] = values[name]
-            elif name.startswith("q_"):
-                out[i] = qpos[self._qpos[name[2:]]]
-            elif name.startswith("dq_"):
-                out[i] = qvel[self._dof[name[3:]]]
-            else:  # wheel clearances, in WHEEL_JOINTS order
-                out[i] = clearances[WHEEL_JOINTS.index(name[: -len("_clearance")])]
+        out[0:3] = qpos[:3]
+        out[3:6] = qvel[:3]
+        out[6:10] = qpos[3:7]
+        out[10:13] = qvel[3:6]
+        out[self._q_slots] = qpos[self._q_adr]
+        out[self._dq_slots] = qvel[self._dq_adr]
+        out[self._cl_slots] = self.wheel_clearances()[self._cl_idx]
+        for i, name in self._named_slots:
+            out[i] = values[name]
         return out
 
     def normalize(self, raw: np.ndarray) -> np.ndarray:
@@ -335,14 +353,18 @@ class ArterEnv(gym.Env):
         return obs, {"diverged": False}
 
     def _warning_count(self) -> int:
-        return int(sum(w.number for w in self.data.warning))
+        # three counters cost a few us where summing all eight warning structs cost ~70 us
+        warning = self.data.warning
+        return sum(int(warning[i].number) for i in self._bad_state_warnings)
 
     def _diverged(self) -> bool:
         d = self.data
         if self._warning_count() > self._warnings:
             return True
-        return not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) \
-            or float(np.abs(d.qvel).max()) > DIVERGED_SPEED
+        # NaN or inf anywhere makes the sums non-finite; the max catches finite blow-ups
+        speed = float(np.abs(d.qvel).max())
+        return not (math.isfinite(float(d.qpos.sum())) and math.isfinite(speed)) \
+            or speed > DIVERGED_SPEED
 
     def apply_action(self, action: np.ndarray) -> np.ndarray:
         """Write one action into ``data.ctrl``; returns the clipped action used."""

@@ -42,18 +42,30 @@ class AdaptiveReward:
     def __init__(self, weights: RewardWeights) -> None:
         self.weights = weights
         self._history = {name: deque(maxlen=weights.window) for name in CONSTRAINTS}
+        self._sums = dict.fromkeys(CONSTRAINTS, 0.0)
 
     def reset(self) -> None:
         for window in self._history.values():
             window.clear()
+        self._sums = dict.fromkeys(CONSTRAINTS, 0.0)
+
+    def _push(self, name: str, value: float) -> None:
+        """Append to the window, keeping a running sum (np.mean per step cost ~10 us each)."""
+        window = self._history[name]
+        if len(window) == window.maxlen:
+            self._sums[name] -= window[0]
+        window.append(value)
+        self._sums[name] += value
 
     def adaptive_weights(self) -> dict[str, float]:
         w = self.weights
-        if not self._history[CONSTRAINTS[0]]:
+        n = len(self._history[CONSTRAINTS[0]])
+        if not n:
             return {name: 1.0 / len(CONSTRAINTS) for name in CONSTRAINTS}
-        inv = np.array([1.0 / (np.mean(self._history[n]) + w.delta) + w.delta for n in CONSTRAINTS])
-        lam = w.lambda_min + (1.0 - len(CONSTRAINTS) * w.lambda_min) * inv / inv.sum()
-        return dict(zip(CONSTRAINTS, lam.tolist()))
+        inv = [1.0 / (self._sums[c] / n + w.delta) + w.delta for c in CONSTRAINTS]
+        total = sum(inv)
+        scale = 1.0 - len(CONSTRAINTS) * w.lambda_min
+        return {c: w.lambda_min + scale * i / total for c, i in zip(CONSTRAINTS, inv)}
 
     def __call__(
         self, goal_distance: float, tilt_rad: float, action: np.ndarray, joint_speeds: np.ndarray,
@@ -68,7 +80,7 @@ class AdaptiveReward:
             "contact": contact_smoothness(com_vz, w.beta_contact),
         }
         for name in CONSTRAINTS:
-            self._history[name].append(terms[name])
+            self._push(name, terms[name])
         lam = self.adaptive_weights()
         reward = w.goal_scale * terms["goal"] + sum(lam[n] * terms[n] for n in CONSTRAINTS)
         return float(reward), terms, lam
