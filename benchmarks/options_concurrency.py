@@ -24,10 +24,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "train"))
 
-from test_options_demo import make_demo_context  # noqa: E402
+from test_options_demo import make_demo_context
 
-from stages.train.config import OptionsTrainConfig  # noqa: E402
-from stages.train.options_backend import OptionJob, OptionsBackend, train_option  # noqa: E402
+from stages.train.config import OptionsTrainConfig
+from stages.train.options_backend import OptionJob, OptionsBackend, train_option
 
 
 def policy_digest(path: str) -> str:

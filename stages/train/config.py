@@ -198,7 +198,7 @@ class OptionsTrainConfig(BaseModel):
     evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
 
     @model_validator(mode="after")
-    def _check(self) -> "OptionsTrainConfig":
+    def _check(self) -> OptionsTrainConfig:
         if not self.bc.enabled and self.ppo_steps == 0:
             raise ValueError("options: nothing would train (bc.enabled is false and ppo_steps is 0)")
         return self

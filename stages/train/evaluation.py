@@ -11,8 +11,9 @@ rendering, which the seeded reset and deterministic policies make identical).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -15,8 +15,9 @@ compiled expressions (closures) are rebuilt there.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -142,7 +143,7 @@ class StartStateEnv(gym.Env):
     the base env ends at the goal, so SB3's Monitor and our curves see task success.
     """
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"]}
 
     def __init__(
         self,

@@ -139,7 +139,7 @@ def train_option(job: OptionJob) -> dict[str, Any]:
             batch_size=cfg.bc.batch_size, learning_rate=cfg.bc.learning_rate, seed=job.seed,
             log_std=cfg.bc.log_std,
         )
-        result["bc_pairs"] = int(len(job.bc_observations))
+        result["bc_pairs"] = len(job.bc_observations)
         if cfg.bc.value_warmup_episodes and job.ppo_steps > 0:
             warm_seeds = [job.seed * 31 + i for i in range(cfg.bc.value_warmup_episodes)]
             env_steps += _warm_up_critic(model, eval_env, warm_seeds, cfg, job.seed)
@@ -387,7 +387,11 @@ class OptionsBackend:
     def _finish(self, ctx, demo, tree, arrays, plans, skipped, chain_passes, chain_steps, wall, t0) -> StageOutput:
         from stages.train.evaluation import PolicyController, best_episode, evaluate_task
         from stages.train.high_level import (
-            ChainController, LearnedController, OptionLibrary, SemiMdpEnv, train_high_level,
+            ChainController,
+            LearnedController,
+            OptionLibrary,
+            SemiMdpEnv,
+            train_high_level,
         )
         from stages.train.option_env import StartStateEnv
         from stages.train.ppo_backend import film_and_eval, train_ppo
@@ -400,8 +404,8 @@ class OptionsBackend:
         noise = cfg.evaluation.start_noise
         eval_seeds = self._seeds(ctx.seed * 1000 + 900_000, cfg.evaluation.episodes)
         entries = self._entries(plans, arrays, env_config)
-        from env.features import feature_names as names_for
         from env.config import EnvConfig
+        from env.features import feature_names as names_for
 
         library = OptionLibrary(entries, env_config, names_for(EnvConfig.model_validate(env_config)))
         max_steps = cfg.evaluation.max_steps or EnvConfig.model_validate(env_config).max_steps

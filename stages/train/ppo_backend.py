@@ -65,7 +65,12 @@ def train_ppo(
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from stages.train.option_env import StartStateEnv
-    from stages.train.sb3_utils import CheckpointResumeCallback, CurveRecorder, latest_checkpoint, save_atomically
+    from stages.train.sb3_utils import (
+        CheckpointResumeCallback,
+        CurveRecorder,
+        latest_checkpoint,
+        save_atomically,
+    )
 
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt_dir = out_dir / "checkpoints"
@@ -81,7 +86,7 @@ def train_ppo(
     latest = latest_checkpoint(ckpt_dir) if resume else None
     curve_rows: list[dict[str, float]] = []
     if latest is not None:
-        path, steps = latest
+        path, _steps = latest
         model = PPO.load(str(path), env=envs, device="cpu", tensorboard_log=None if tb_dir is None else str(tb_dir))
         model.set_random_seed(seed + model.num_timesteps)
         if curve_file.exists():

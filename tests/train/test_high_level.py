@@ -10,15 +10,19 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from test_options_demo import make_demo_context  # noqa: E402
+from test_options_demo import make_demo_context
 
-from env.features import feature_names  # noqa: E402
-from stages.train.config import HighLevelConfig, OptionsTrainConfig  # noqa: E402
-from stages.train.high_level import (  # noqa: E402
-    ChainController, LearnedController, OptionLibrary, SemiMdpEnv, train_high_level,
+from env.features import feature_names
+from stages.train.config import HighLevelConfig, OptionsTrainConfig
+from stages.train.high_level import (
+    ChainController,
+    LearnedController,
+    OptionLibrary,
+    SemiMdpEnv,
+    train_high_level,
 )
-from stages.train.option_env import StartStateEnv  # noqa: E402
-from stages.train.options_backend import OptionJob, OptionsBackend, train_option  # noqa: E402
+from stages.train.option_env import StartStateEnv
+from stages.train.options_backend import OptionJob, OptionsBackend, train_option
 
 BC_ONLY = {"ppo_steps": 0, "eval_episodes": 2, "bc": {"epochs": 300}, "evaluation": {"episodes": 2}}
 
@@ -44,7 +48,7 @@ def cloned(tmp_path_factory):
 
 
 def test_chain_runs_every_option_in_order_and_logs_each_link(cloned) -> None:
-    library, task_env, arrays, plans = cloned
+    library, task_env, _arrays, plans = cloned
     controller = ChainController(library)
     obs, _ = task_env.reset(seed=3)
     controller.reset(task_env)
@@ -70,7 +74,7 @@ def test_masks_allow_the_option_whose_start_is_nearest(cloned) -> None:
     assert obs.shape == (task_env.observation_space.shape[0] + len(library) + 1,)
     mask = semi.action_masks()
     assert mask[0] and not mask.all()
-    obs, reward, terminated, truncated, info = semi.step(0)
+    obs, reward, _terminated, _truncated, info = semi.step(0)
     assert 1 <= info["option_steps"] <= library.entries[0].step_limit
     assert semi.env_steps == info["option_steps"] and np.isfinite(reward)
     assert obs[task_env.observation_space.shape[0] + 0] == 1.0  # "option 1 ran last"

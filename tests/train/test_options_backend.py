@@ -10,12 +10,12 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from test_options_demo import make_demo_context  # noqa: E402
+from test_options_demo import make_demo_context
 
-from stages.base import StageError  # noqa: E402
-from stages.train.config import OptionsTrainConfig  # noqa: E402
-from stages.train.option_env import OptionEnv  # noqa: E402
-from stages.train.options_backend import OptionJob, OptionsBackend, train_option  # noqa: E402
+from stages.base import StageError
+from stages.train.config import OptionsTrainConfig
+from stages.train.option_env import OptionEnv
+from stages.train.options_backend import OptionJob, OptionsBackend, train_option
 
 TINY = {
     "ppo_steps": 128, "eval_episodes": 3,
@@ -35,7 +35,7 @@ def plan(tmp_path: Path, **kwargs):
 
 
 def test_option_env_pays_progress_ends_on_termination_and_truncates(tmp_path: Path) -> None:
-    config, ctx, (demo, tree, arrays, plans, skipped) = plan(tmp_path)
+    _config, _ctx, (_demo, _tree, arrays, plans, skipped) = plan(tmp_path)
     assert [p.node.id for p in plans] == ["1", "2", "3", "4"] and not skipped
     drive = plans[0]
     env = OptionEnv(drive.spec, seed=0)
@@ -77,7 +77,7 @@ def test_leaf_without_reward_stops_the_stage_naming_it(tmp_path: Path) -> None:
 
 
 def test_same_seed_same_option(tmp_path: Path) -> None:
-    config, ctx, (_, _, _, plans, _) = plan(tmp_path)
+    config, _ctx, (_, _, _, plans, _) = plan(tmp_path)
     p = plans[1]
 
     def job(folder: str) -> OptionJob:

@@ -10,10 +10,10 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from test_options_demo import make_demo_context, small_env_config  # noqa: E402
+from test_options_demo import make_demo_context, small_env_config
 
-from stages.train.config import PpoHyperparams, PpoTrainConfig  # noqa: E402
-from stages.train.sb3_utils import StopAfterSteps, latest_checkpoint  # noqa: E402
+from stages.train.config import PpoHyperparams, PpoTrainConfig
+from stages.train.sb3_utils import StopAfterSteps, latest_checkpoint
 
 TINY = PpoHyperparams(n_steps=64, batch_size=32, n_epochs=2)
 
@@ -23,7 +23,7 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path: Path) -
     from stages.train.ppo_backend import train_ppo
 
     env_config = small_env_config().model_dump()
-    kwargs = dict(total_timesteps=512, hyperparams=TINY, seed=3, checkpoint_every=128, tensorboard=False)
+    kwargs = {"total_timesteps": 512, "hyperparams": TINY, "seed": 3, "checkpoint_every": 128, "tensorboard": False}
     with pytest.raises(KeyboardInterrupt):
         train_ppo(env_config, tmp_path, extra_callbacks=(StopAfterSteps(300),), **kwargs)
     found = latest_checkpoint(tmp_path / "checkpoints")
@@ -47,7 +47,7 @@ def test_without_resume_training_starts_over(tmp_path: Path) -> None:
     from stages.train.ppo_backend import train_ppo
 
     env_config = small_env_config().model_dump()
-    kwargs = dict(total_timesteps=128, hyperparams=TINY, seed=3, checkpoint_every=64, tensorboard=False)
+    kwargs = {"total_timesteps": 128, "hyperparams": TINY, "seed": 3, "checkpoint_every": 64, "tensorboard": False}
     train_ppo(env_config, tmp_path, **kwargs)
     run = train_ppo(env_config, tmp_path, resume=False, **kwargs)
     assert run.resumed_from is None and run.env_steps == 128
