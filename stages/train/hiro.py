@@ -28,12 +28,12 @@ from torch import nn
 
 from stages.base import StageContext, StageError, StageOutput
 from stages.train.hrl_common import (
-    Checkpointer,
     NumpyMLP,
     ReplayStore,
     RunLog,
     TwinQ,
     adam,
+    begin_training,
     check_same_model,
     configure_torch,
     env_rng_state,
@@ -231,16 +231,7 @@ class HiroAgent:
         :param callback: called with the step count after every env step (may raise to stop).
         """
         cfg = self.config
-        checkpointer = Checkpointer(folder / "checkpoints") if folder is not None else None
-        resumed = False
-        if checkpointer is not None and cfg.resume:
-            state = checkpointer.load()
-            if state is not None:
-                self.load_train_state(state)
-                resumed = True
-        log = RunLog(self.curve, total_steps, self.step,
-                     folder / "tensorboard" if folder is not None else None,
-                     cfg.progress_bar, "hiro")
+        checkpointer, resumed, log = begin_training(self, total_steps, folder, "hiro")
         env, c, scale = self.env, self.c, self.scale
         seg_obs = np.zeros((c, self.obs_dim), np.float32)
         seg_act = np.zeros((c, self.act_dim), np.float32)

@@ -261,6 +261,26 @@ class RunLog:
             self.writer.close()
 
 
+
+def begin_training(agent: Any, total_steps: int, folder: Path | None, name: str
+                   ) -> tuple[Checkpointer | None, bool, RunLog]:
+    """Shared start of ``learn``: resume from the last checkpoint if asked, open the run log.
+
+    Returns the checkpointer (None without a folder), whether a checkpoint was loaded, and
+    the RunLog (progress bar + TensorBoard) continuing at the agent's step count.
+    """
+    checkpointer = Checkpointer(folder / "checkpoints") if folder is not None else None
+    resumed = False
+    if checkpointer is not None and agent.config.resume:
+        state = checkpointer.load()
+        if state is not None:
+            agent.load_train_state(state)
+            resumed = True
+    log = RunLog(agent.curve, total_steps, agent.step,
+                 folder / "tensorboard" if folder is not None else None,
+                 agent.config.progress_bar, name)
+    return checkpointer, resumed, log
+
 def short_curve(curve: Sequence[Sequence[float]], points: int = 30) -> list[list[float]]:
     """At most ``points`` [step, mean return] pairs: episodes averaged in equal-count bins."""
     if len(curve) <= points:

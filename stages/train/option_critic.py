@@ -36,10 +36,9 @@ from torch import nn
 
 from stages.base import StageContext, StageOutput
 from stages.train.hrl_common import (
-    Checkpointer,
     NumpyMLP,
-    RunLog,
     adam,
+    begin_training,
     check_same_model,
     configure_torch,
     env_rng_state,
@@ -200,16 +199,7 @@ class OptionCriticAgent:
         :param callback: called with the step count after every env step (may raise to stop).
         """
         cfg = self.config
-        checkpointer = Checkpointer(folder / "checkpoints") if folder is not None else None
-        resumed = False
-        if checkpointer is not None and cfg.resume:
-            state = checkpointer.load()
-            if state is not None:
-                self.load_train_state(state)
-                resumed = True
-        log = RunLog(self.curve, total_steps, self.step,
-                     folder / "tensorboard" if folder is not None else None,
-                     cfg.progress_bar, "option-critic")
+        checkpointer, resumed, log = begin_training(self, total_steps, folder, "option-critic")
         env, rng = self.env, self.rng
         next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         try:
