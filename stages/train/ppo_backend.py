@@ -83,6 +83,16 @@ def train_ppo(
         vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
         monitor_kwargs={"info_keywords": ("is_success",)},
     )
+    # A checkpoint is only resumed by the same training: other budgets, settings or starts
+    # (a rerun with a new config) start over instead of silently reusing old weights.
+    signature = _training_signature(env_config, total_timesteps, hyperparams, seed, n_envs, start_states,
+                                    position_noise, velocity_noise)
+    signature_file = ckpt_dir / "signature.txt"
+    if ckpt_dir.is_dir() and (not signature_file.exists() or signature_file.read_text() != signature):
+        for stale in ckpt_dir.iterdir():
+            stale.unlink()
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    signature_file.write_text(signature)
     latest = latest_checkpoint(ckpt_dir) if resume else None
     curve_rows: list[dict[str, float]] = []
     if latest is not None:
@@ -122,6 +132,20 @@ def train_ppo(
     policy_path = out_dir / "ppo.zip"
     save_atomically(model, policy_path)
     return PpoRun(model, policy_path, curve.rows, int(model.num_timesteps) - start_steps, resumed_from, ckpt_dir, tb_dir)
+
+
+def _training_signature(env_config: dict[str, Any], total_timesteps: int, hyperparams: PpoHyperparams, seed: int,
+                        n_envs: int, start_states: np.ndarray | None, position_noise: float,
+                        velocity_noise: float) -> str:
+    import hashlib
+
+    h = hashlib.sha256(json.dumps({
+        "env": env_config, "total": total_timesteps, "hyper": hyperparams.model_dump(), "seed": seed,
+        "n_envs": n_envs, "noise": [position_noise, velocity_noise],
+    }, sort_keys=True, default=str).encode())
+    if start_states is not None:
+        h.update(np.ascontiguousarray(start_states, dtype=np.float64).tobytes())
+    return h.hexdigest()
 
 
 # --------------------------------------------------------------------------- demo access

@@ -43,6 +43,17 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path: Path) -
     assert again.resumed_from == 512 and again.env_steps == 0
 
 
+def test_checkpoints_of_another_training_are_not_resumed(tmp_path: Path) -> None:
+    from stages.train.ppo_backend import train_ppo
+
+    env_config = small_env_config().model_dump()
+    kwargs = {"hyperparams": TINY, "seed": 3, "checkpoint_every": 64, "tensorboard": False}
+    train_ppo(env_config, tmp_path, total_timesteps=256, **kwargs)
+    assert latest_checkpoint(tmp_path / "checkpoints")[1] == 256
+    run = train_ppo(env_config, tmp_path, total_timesteps=128, **kwargs)  # a new budget
+    assert run.resumed_from is None and run.env_steps == 128 and run.model.num_timesteps == 128
+
+
 def test_without_resume_training_starts_over(tmp_path: Path) -> None:
     from stages.train.ppo_backend import train_ppo
 
