@@ -44,7 +44,8 @@ class Thresholds(BaseModel):
         "limit (None: position travel only; vibration makes speeds noisy).",
     )
     wheel_rotation: float = Field(
-        1.0, gt=0, description="Wheels moved when they turned through this angle (rad)."
+        0.3, gt=0, description="Wheels moved when they turned through this angle (rad): "
+        "0.3 rad is 0.19 m of travel, the scripted expert's own ground-truth rule.",
     )
     base_distance: float = Field(
         0.3, gt=0, description="Base advances/reverses beyond this (m); pushing with the arm "
