@@ -34,6 +34,12 @@ MIN_RANGE = 0.25
 #: A joint counts as moved by the demonstrator in a segment when its command (in [-1, 1])
 #: exceeds this somewhere in it; joints that move without a command are dragged along.
 COMMAND_FLOOR = 0.15
+#: Smallest termination tolerance (m or rad) when the change allows it: start states carry
+#: about 0.01 rad of noise, so a millimetre tolerance is a goal no option can hit reliably.
+TOLERANCE_FLOOR = 0.01
+#: A chosen feature joins the termination only if its normalized change is at least this
+#: fraction of the strongest one: incidental features are rewarded but do not gate success.
+TERMINATION_SHARE = 0.25
 #: Smallest mean tilt rate (rad/s) used to size the stability weight, so a segment that barely
 #: shakes does not get a huge weight.
 MIN_TILT_RATE = 0.02
@@ -151,13 +157,16 @@ def derive_reward(
 
     terms, conditions = [], []
     targets, tolerances, changes = {}, {}, {}
+    strongest = chosen[0][1]
     for name, change, delta in chosen:
         target = float(seg[-1, index[name]])
         weight = config.progress_scale / (len(chosen) * abs(delta))
         terms.append(f"{number(weight)}*({distance_to('prev_' + name, target)} - "
                      f"{distance_to(name, target)})")
-        tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), NOISE_FLOOR))
-        conditions.append(f"{distance_to(name, target)} < {number(tolerance)}")
+        # below half the change, so the termination stays false at the segment's start
+        tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), TOLERANCE_FLOOR))
+        if change >= TERMINATION_SHARE * strongest:
+            conditions.append(f"{distance_to(name, target)} < {number(tolerance)}")
         targets[name], tolerances[name], changes[name] = target, tolerance, round(change, 4)
 
     stability = _stability_term(seg, index, config)
