@@ -89,4 +89,4 @@ class EnvConfig(BaseModel):
 
     @property
     def substeps(self) -> int:
-        return int(round(self.control_dt / self.physics_dt))
+        return round(self.control_dt / self.physics_dt)

@@ -9,7 +9,8 @@ child's end is the next child's start and child[-1].end == parent.end.
 
 from __future__ import annotations
 
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -28,7 +29,7 @@ class SegmentNode(BaseModel):
     parts: list[str] | None = Field(
         None, description="Part groups this phase moves (env.joints.PART_NAMES); ground truth."
     )
-    children: list["SegmentNode"] = Field(default_factory=list)
+    children: list[SegmentNode] = Field(default_factory=list)
     annotation: dict[str, Any] | None = Field(None, description="Filled by the annotate stage.")
     reward: dict[str, Any] | None = Field(None, description="Filled by the reward stage.")
     option: dict[str, Any] | None = Field(None, description="Filled by the train stage.")
@@ -37,16 +38,16 @@ class SegmentNode(BaseModel):
     def depth(self) -> int:
         return 0 if self.id == "0" else self.id.count(".") + 1
 
-    def walk(self) -> Iterator["SegmentNode"]:
+    def walk(self) -> Iterator[SegmentNode]:
         """Pre-order traversal (parents before children, children in time order)."""
         yield self
         for child in self.children:
             yield from child.walk()
 
-    def leaves(self) -> list["SegmentNode"]:
+    def leaves(self) -> list[SegmentNode]:
         return [n for n in self.walk() if not n.children]
 
-    def find(self, node_id: str) -> "SegmentNode":
+    def find(self, node_id: str) -> SegmentNode:
         for n in self.walk():
             if n.id == node_id:
                 return n
