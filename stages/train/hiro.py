@@ -34,14 +34,11 @@ from stages.train.hrl_common import (
     TwinQ,
     adam,
     begin_training,
-    check_same_model,
+    common_train_state,
     configure_torch,
-    env_rng_state,
+    load_common_train_state,
     mlp,
     polyak_update,
-    rng_state,
-    set_env_rng_state,
-    set_rng_state,
 )
 from stages.train.hrl_config import HiroTrainConfig
 
@@ -355,27 +352,17 @@ class HiroAgent:
 
     def train_state(self) -> dict[str, Any]:
         return {
-            "algorithm": "hiro", "config": self.config.model_dump(), "step": self.step,
-            "episodes": self.episodes, "curve": [list(p) for p in self.curve],
+            **common_train_state(self, "hiro"),
             "low": self.low.state_dict(), "high": self.high.state_dict(),
             "low_buffer": self.low_buffer.state_dict(), "high_buffer": self.high_buffer.state_dict(),
-            "rng": rng_state(self.rng), "torch_rng": torch.get_rng_state(),
-            "env_rng": env_rng_state(self.env),
         }
 
     def load_train_state(self, state: dict[str, Any]) -> None:
-        if state.get("algorithm") != "hiro":
-            raise ValueError("checkpoint is not a HIRO checkpoint")
-        check_same_model(state["config"], self.config.model_dump())
-        self.step, self.episodes = int(state["step"]), int(state["episodes"])
-        self.curve[:] = [list(p) for p in state["curve"]]
+        load_common_train_state(self, state, "hiro", "a HIRO")
         self.low.load_state_dict(state["low"])
         self.high.load_state_dict(state["high"])
         self.low_buffer.load_state_dict(state["low_buffer"])
         self.high_buffer.load_state_dict(state["high_buffer"])
-        set_rng_state(self.rng, state["rng"])
-        torch.set_rng_state(state["torch_rng"])
-        set_env_rng_state(self.env, state["env_rng"])
 
     def save(self, path: Path) -> None:
         """The trained policies (both actors) and what is needed to run them."""

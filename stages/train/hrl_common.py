@@ -217,6 +217,28 @@ def check_same_model(saved: dict[str, Any], current: dict[str, Any]) -> None:
 
 # ---------------------------------------------------------------- run log
 
+
+def common_train_state(agent: Any, algorithm: str) -> dict[str, Any]:
+    """The part of a checkpoint every hand-written trainer shares: progress, curve, RNGs."""
+    return {
+        "algorithm": algorithm, "config": agent.config.model_dump(), "step": agent.step,
+        "episodes": agent.episodes, "curve": [list(p) for p in agent.curve],
+        "rng": rng_state(agent.rng), "torch_rng": torch.get_rng_state(),
+        "env_rng": env_rng_state(agent.env),
+    }
+
+
+def load_common_train_state(agent: Any, state: dict[str, Any], algorithm: str, label: str) -> None:
+    """Restore :func:`common_train_state`; refuses another algorithm's or model's checkpoint."""
+    if state.get("algorithm") != algorithm:
+        raise ValueError(f"checkpoint is not {label} checkpoint")
+    check_same_model(state["config"], agent.config.model_dump())
+    agent.step, agent.episodes = int(state["step"]), int(state["episodes"])
+    agent.curve[:] = [list(p) for p in state["curve"]]
+    set_rng_state(agent.rng, state["rng"])
+    torch.set_rng_state(state["torch_rng"])
+    set_env_rng_state(agent.env, state["env_rng"])
+
 class RunLog:
     """Progress bar, TensorBoard scalars and the episode-return curve of one training run."""
 

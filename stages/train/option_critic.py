@@ -39,13 +39,10 @@ from stages.train.hrl_common import (
     NumpyMLP,
     adam,
     begin_training,
-    check_same_model,
+    common_train_state,
     configure_torch,
-    env_rng_state,
+    load_common_train_state,
     mlp,
-    rng_state,
-    set_env_rng_state,
-    set_rng_state,
 )
 from stages.train.hrl_config import OptionCriticTrainConfig
 
@@ -309,28 +306,18 @@ class OptionCriticAgent:
 
     def train_state(self) -> dict[str, Any]:
         return {
-            "algorithm": "option_critic", "config": self.config.model_dump(), "step": self.step,
-            "episodes": self.episodes, "updates": self.updates,
-            "curve": [list(p) for p in self.curve], "net": self.net.state_dict(),
-            "target": self.target.state_dict(), "optimizer": self.optimizer.state_dict(),
-            "stats": self.stats.state_dict(), "rng": rng_state(self.rng),
-            "torch_rng": torch.get_rng_state(), "env_rng": env_rng_state(self.env),
+            **common_train_state(self, "option_critic"), "updates": self.updates,
+            "net": self.net.state_dict(), "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(), "stats": self.stats.state_dict(),
         }
 
     def load_train_state(self, state: dict[str, Any]) -> None:
-        if state.get("algorithm") != "option_critic":
-            raise ValueError("checkpoint is not an Option-Critic checkpoint")
-        check_same_model(state["config"], self.config.model_dump())
-        self.step, self.episodes = int(state["step"]), int(state["episodes"])
+        load_common_train_state(self, state, "option_critic", "an Option-Critic")
         self.updates = int(state["updates"])
-        self.curve[:] = [list(p) for p in state["curve"]]
         self.net.load_state_dict(state["net"])
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.stats.load_state_dict(state["stats"])
-        set_rng_state(self.rng, state["rng"])
-        torch.set_rng_state(state["torch_rng"])
-        set_env_rng_state(self.env, state["env_rng"])
 
     def save(self, path: Path) -> None:
         torch.save({"algorithm": "option_critic", "config": self.config.model_dump(),
