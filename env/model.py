@@ -83,6 +83,21 @@ def _joint(name: str, axis: tuple[float, float, float], armature: float = 50.0) 
             f'limited="{"true" if limited else "false"}" armature="{armature:.6g}"/>')
 
 
+def _wheel(p: str, indent: int) -> str:
+    """A wheel body (front and rear legs carry the same wheel), indented to its place."""
+    pad = " " * indent
+    lines = [
+        f'<body name="{p}_wheel">',
+        f'  {_joint(f"{p}_wheel", (0, 1, 0), armature=5.0)}',
+        f'  <geom name="{p}_wheel" type="cylinder" size="{WHEEL_RADIUS} {WHEEL_HALF_WIDTH}"',
+        f'        zaxis="0 1 0" mass="{WHEEL_MASS:.6g}" rgba=".12 .12 .12 1" {BODY}/>',
+        (f'  <geom type="box" size="0.35 {WHEEL_HALF_WIDTH + 0.01:.6g} 0.06" mass="0" '
+        f'rgba=".6 .6 .6 1" {VISUAL}/>'),
+        "</body>",
+    ]
+    return "\n".join(pad + line for line in lines).lstrip()
+
+
 def _front_leg(side: str) -> str:
     s = 1.0 if side == "left" else -1.0
     p = f"front_{side}"
@@ -98,12 +113,7 @@ def _front_leg(side: str) -> str:
           <body name="{p}_knuckle" pos="{_v(hub)}">
             {_joint(f"{p}_steering", (0, 0, 1))}
             <geom type="box" size="0.15 0.1 0.15" mass="{KNUCKLE_MASS:.6g}" rgba=".3 .3 .3 1" {VISUAL}/>
-            <body name="{p}_wheel">
-              {_joint(f"{p}_wheel", (0, 1, 0), armature=5.0)}
-              <geom name="{p}_wheel" type="cylinder" size="{WHEEL_RADIUS} {WHEEL_HALF_WIDTH}"
-                    zaxis="0 1 0" mass="{WHEEL_MASS:.6g}" rgba=".12 .12 .12 1" {BODY}/>
-              <geom type="box" size="0.35 {WHEEL_HALF_WIDTH + 0.01:.6g} 0.06" mass="0" rgba=".6 .6 .6 1" {VISUAL}/>
-            </body>
+            {_wheel(p, 12)}
           </body>
         </body>
       </body>"""
@@ -134,12 +144,7 @@ def _rear_leg(side: str) -> str:
               <body name="{p}_knuckle">
                 {_joint(f"{p}_steering", (0, 0, 1))}
                 <geom type="box" size="0.15 0.1 0.15" mass="{KNUCKLE_MASS - 20:.6g}" rgba=".3 .3 .3 1" {VISUAL}/>
-                <body name="{p}_wheel">
-                  {_joint(f"{p}_wheel", (0, 1, 0), armature=5.0)}
-                  <geom name="{p}_wheel" type="cylinder" size="{WHEEL_RADIUS} {WHEEL_HALF_WIDTH}"
-                        zaxis="0 1 0" mass="{WHEEL_MASS:.6g}" rgba=".12 .12 .12 1" {BODY}/>
-                  <geom type="box" size="0.35 {WHEEL_HALF_WIDTH + 0.01:.6g} 0.06" mass="0" rgba=".6 .6 .6 1" {VISUAL}/>
-                </body>
+                {_wheel(p, 16)}
               </body>
             </body>
           </body>
