@@ -137,14 +137,13 @@ class _OptionRunner:
             self.current = None
 
 
-class ChainController:
-    """Runs the options in the tree's order; each until its termination or step limit."""
+class _OptionSequence:
+    """Runs one option at a time; a subclass says which option comes next (or none)."""
 
-    name = "chain"
+    name = ""
 
     def __init__(self, library: OptionLibrary) -> None:
         self.runner = _OptionRunner(library)
-        self.next_index = 0
         self.done = False
 
     @property
@@ -153,21 +152,46 @@ class ChainController:
 
     def reset(self, env: StartStateEnv) -> None:
         self.runner.reset()
-        self.next_index = 0
         self.done = False
+        self._restart()
 
     def act(self, obs: np.ndarray, env: StartStateEnv) -> np.ndarray | None:
         raw = np.asarray(env.base.raw_features(), dtype=np.float64)
         if self.runner.current_finished(raw):
-            if self.next_index >= len(self.runner.library):
+            k = self._next_option(obs, raw)
+            if k is None:
                 self.done = True
                 return None
-            self.runner.start(self.next_index)
-            self.next_index += 1
+            self.runner.start(k)
         return self.runner.act(obs, raw)
 
     def end(self, env_reason: str | None) -> None:
         self.runner.close_episode(env_reason)
+
+    def _restart(self) -> None:
+        """Forget the previous episode's choices."""
+
+    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        raise NotImplementedError
+
+
+class ChainController(_OptionSequence):
+    """Runs the options in the tree's order; each until its termination or step limit."""
+
+    name = "chain"
+
+    def __init__(self, library: OptionLibrary) -> None:
+        super().__init__(library)
+        self.next_index = 0
+
+    def _restart(self) -> None:
+        self.next_index = 0
+
+    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        if self.next_index >= len(self.runner.library):
+            return None
+        self.next_index += 1
+        return self.next_index - 1
 
 
 def high_level_observation(obs: np.ndarray, last_option: int | None, n_options: int) -> np.ndarray:
@@ -177,30 +201,23 @@ def high_level_observation(obs: np.ndarray, last_option: int | None, n_options: 
     return np.concatenate([np.asarray(obs, dtype=np.float32), onehot])
 
 
-class LearnedController:
+class LearnedController(_OptionSequence):
     """Asks a trained high-level policy for the next option whenever the current one ends."""
 
     name = "learned"
 
     def __init__(self, library: OptionLibrary, model: Any, masking: bool, mask_ratio: float, max_decisions: int) -> None:
-        self.runner = _OptionRunner(library)
+        super().__init__(library)
         self.model = model
         self.masking = masking
         self.mask_ratio = mask_ratio
         self.max_decisions = max_decisions
         self.decisions = 0
         self.last: int | None = None
-        self.done = False
 
-    @property
-    def links(self) -> list[dict[str, Any]]:
-        return self.runner.links
-
-    def reset(self, env: StartStateEnv) -> None:
-        self.runner.reset()
+    def _restart(self) -> None:
         self.decisions = 0
         self.last = None
-        self.done = False
 
     def choose(self, obs: np.ndarray, raw: np.ndarray) -> int:
         library = self.runner.library
@@ -212,20 +229,13 @@ class LearnedController:
             action, _ = self.model.predict(hl_obs, deterministic=True)
         return int(action)
 
-    def act(self, obs: np.ndarray, env: StartStateEnv) -> np.ndarray | None:
-        raw = np.asarray(env.base.raw_features(), dtype=np.float64)
-        if self.runner.current_finished(raw):
-            if self.decisions >= self.max_decisions:
-                self.done = True
-                return None
-            k = self.choose(obs, raw)
-            self.decisions += 1
-            self.last = k
-            self.runner.start(k)
-        return self.runner.act(obs, raw)
-
-    def end(self, env_reason: str | None) -> None:
-        self.runner.close_episode(env_reason)
+    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        if self.decisions >= self.max_decisions:
+            return None
+        k = self.choose(obs, raw)
+        self.decisions += 1
+        self.last = k
+        return k
 
 
 class SemiMdpEnv(gym.Env):
