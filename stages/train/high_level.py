@@ -11,6 +11,7 @@ collect the states earlier options really end in, for the chain passes.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -137,7 +138,7 @@ class _OptionRunner:
             self.current = None
 
 
-class _OptionSequence:
+class _OptionSequence(ABC):
     """Runs one option at a time; a subclass says which option comes next (or none)."""
 
     name = ""
@@ -171,8 +172,9 @@ class _OptionSequence:
     def _restart(self) -> None:
         """Forget the previous episode's choices."""
 
+    @abstractmethod
     def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
-        raise NotImplementedError
+        """The next option's index, or None when the sequence is over."""
 
 
 class ChainController(_OptionSequence):
