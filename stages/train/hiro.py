@@ -17,7 +17,6 @@ ARTER env does; :class:`HiroBackend` is the train-stage backend that runs it on 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -431,7 +430,12 @@ class HiroBackend:
         self.config = config
 
     def run(self, ctx: StageContext) -> StageOutput:
-        from stages.train.hrl_common import evaluate_and_report, make_task_env, task_start_states
+        from stages.train.hrl_common import (
+            evaluate_and_report,
+            learn_resumable,
+            make_task_env,
+            task_start_states,
+        )
 
         cfg = self.config
         out_dir = ctx.stage_dir / "hiro"
@@ -443,18 +447,9 @@ class HiroBackend:
                 agent = HiroAgent(env, cfg, ctx.seed + cfg.seed_offset)
             except ValueError as exc:
                 raise StageError(f"train (hiro): {exc}") from None
-            resumed = (out_dir / "checkpoints" / "last.pt").exists() and cfg.resume
-            started = time.perf_counter()
-            try:
-                agent.learn(cfg.total_steps, out_dir)
-            except ValueError as exc:  # a checkpoint from other settings
-                raise StageError(f"train (hiro): {exc}; delete {ctx.rel(out_dir / 'checkpoints')} "
-                                 "or set resume to false") from None
-            seconds = time.perf_counter() - started
+            seconds = learn_resumable(ctx, "hiro", agent, cfg, out_dir)
         finally:
             env.close()
-        if resumed:
-            ctx.log(f"hiro: resumed from the checkpoint in {ctx.rel(out_dir / 'checkpoints')}")
         return evaluate_and_report(ctx, cfg, "hiro", agent, agent.controller(), out_dir, start_states,
                                    {"train_seconds": round(seconds, 1),
                                     "relabel_changed": round(agent.relabel_changed, 3)})

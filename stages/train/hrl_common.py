@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -374,6 +375,27 @@ def make_task_env(ctx: Any, config: Any, start_states: np.ndarray | None) -> Any
     noise = config.evaluation.start_noise
     return StartStateEnv(ctx.env_config.model_dump(), start_states, noise, noise)
 
+
+
+def learn_resumable(ctx: Any, name: str, agent: Any, config: Any, out_dir: Path) -> float:
+    """Train ``agent`` for ``config.total_steps`` under ``out_dir``, resuming its checkpoint.
+
+    A checkpoint from other settings is a one-line StageError naming what to delete; returns
+    the training wall time in seconds.
+    """
+    from stages.base import StageError
+
+    checkpoints = out_dir / "checkpoints"
+    resumed = (checkpoints / "last.pt").exists() and config.resume
+    started = time.perf_counter()
+    try:
+        agent.learn(config.total_steps, out_dir)
+    except ValueError as exc:  # a checkpoint from other settings
+        raise StageError(f"train ({name}): {exc}; delete {ctx.rel(checkpoints)} "
+                         "or set resume to false") from None
+    if resumed:
+        ctx.log(f"{name}: resumed from the checkpoint in {ctx.rel(checkpoints)}")
+    return time.perf_counter() - started
 
 def evaluate_and_report(ctx: Any, config: Any, name: str, agent: Any, controller: Any,
                         out_dir: Path, start_states: np.ndarray | None,

@@ -422,10 +422,12 @@ class OptionCriticBackend:
         self.config = config
 
     def run(self, ctx: StageContext) -> StageOutput:
-        import time
-
-        from stages.base import StageError
-        from stages.train.hrl_common import evaluate_and_report, make_task_env, task_start_states
+        from stages.train.hrl_common import (
+            evaluate_and_report,
+            learn_resumable,
+            make_task_env,
+            task_start_states,
+        )
 
         cfg = self.config
         out_dir = ctx.stage_dir / "option_critic"
@@ -434,18 +436,9 @@ class OptionCriticBackend:
         env = discretized(make_task_env(ctx, cfg, start_states), cfg.action_mode, cfg.hold_commands)
         try:
             agent = OptionCriticAgent(env, cfg, ctx.seed + cfg.seed_offset)
-            resumed = (out_dir / "checkpoints" / "last.pt").exists() and cfg.resume
-            started = time.perf_counter()
-            try:
-                agent.learn(cfg.total_steps, out_dir)
-            except ValueError as exc:  # a checkpoint from other settings
-                raise StageError(f"train (option_critic): {exc}; delete "
-                                 f"{ctx.rel(out_dir / 'checkpoints')} or set resume to false") from None
-            seconds = time.perf_counter() - started
+            seconds = learn_resumable(ctx, "option_critic", agent, cfg, out_dir)
         finally:
             env.close()
-        if resumed:
-            ctx.log(f"option_critic: resumed from the checkpoint in {ctx.rel(out_dir / 'checkpoints')}")
         controller = agent.controller(seed=ctx.seed)
         wrapped = DiscreteToContinuous(controller, cfg.action_mode, cfg.hold_commands,
                                        cfg.evaluation.episodes)
