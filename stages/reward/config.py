@@ -54,6 +54,13 @@ class DemoRewardConfig(BaseModel):
     )
     tolerance: float = Field(0.15, gt=0, lt=0.5, description="Termination tolerance, as a "
                              "fraction of each feature's change over the segment.")
+    termination_mode: Literal["reached", "window"] = Field(
+        "reached",
+        description="reached: each gating feature has come within tolerance of its end value or gone "
+        "past it in the demonstrated direction (once true it stays true while the motion goes on); "
+        "window: each is within tolerance of its end value at the same moment (a conjunction of "
+        "windows that several motions must hit together, easily missed off the demonstration).",
+    )
     step_limit_factor: float = Field(2.0, ge=1, le=10, description="Step limit = factor x segment "
                                      "length + slack.")
     step_limit_slack: int = Field(10, ge=0, le=1000)

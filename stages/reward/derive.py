@@ -8,7 +8,8 @@ radians compare), and writes three things in the safe expression language:
   ``sum_i w_i * (|prev_f_i - T_i| - |f_i - T_i|)`` with ``w_i = scale / (n |dF_i|)`` so
   the demonstrated segment earns about ``scale``, minus a small penalty on tilt *rates*
   (``base_wx``, ``base_wy``: shaking, not a tilt the segment may need);
-- termination: every chosen feature within tolerance of its end value;
+- termination: every gating feature within tolerance of its end value, or past it in the
+  demonstrated direction (``termination_mode``, default "reached");
 - step limit: ``factor x length + slack``.
 """
 
@@ -100,6 +101,13 @@ def distance_to(feature: str, target: float) -> str:
     return f"abs({feature} - {number(target)})"
 
 
+def reached_condition(feature: str, target: float, tolerance: float, delta: float) -> str:
+    """``feature`` within ``tolerance`` of ``target`` or beyond it, moving the way ``delta`` went."""
+    if delta > 0:
+        return f"{feature} > {number(target - tolerance)}"
+    return f"{feature} < {number(target + tolerance)}"
+
+
 def segment_frames(frames: np.ndarray, start: int, end: int) -> np.ndarray:
     """Rows ``start..end`` inclusive of the state reached after the last step (when logged)."""
     if not 0 <= start < end <= len(frames):
@@ -166,7 +174,9 @@ def derive_reward(
         # below half the change, so the termination stays false at the segment's start
         tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), TOLERANCE_FLOOR))
         if change >= TERMINATION_SHARE * strongest:
-            conditions.append(f"{distance_to(name, target)} < {number(tolerance)}")
+            conditions.append(reached_condition(name, target, tolerance, delta)
+                              if config.termination_mode == "reached"
+                              else f"{distance_to(name, target)} < {number(tolerance)}")
         targets[name], tolerances[name], changes[name] = target, tolerance, round(change, 4)
 
     stability = _stability_term(seg, index, config)

@@ -168,6 +168,12 @@ class OptionsTrainConfig(BaseModel):
 
     backend: Literal["options"] = "options"
     demo_id: str | None = Field(None, description="Reference demo; default the first success.")
+    demos: Literal["reference", "all"] = Field(
+        "all",
+        description="Demos the options learn from: the reference only, or every successful demo at "
+        "the env's obstacle height, its spans matched to the reference tree by time warping "
+        "(behaviour-cloning pairs and start states).",
+    )
     start_noise: float = Field(
         0.01, ge=0, description="Std of the noise on joint positions (rad or m) at option starts."
     )

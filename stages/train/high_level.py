@@ -139,13 +139,20 @@ class _OptionRunner:
 
 
 class _OptionSequence(ABC):
-    """Runs one option at a time; a subclass says which option comes next (or none)."""
+    """Runs one option at a time; a subclass says which option comes next (or none).
+
+    When the sequence is over it holds still (zero commands: servos keep their pose, wheels
+    stop) for ``hold_after`` more steps before it says it is done: the task's goal needs the
+    robot to stand at the goal for a while, which no option's segment contains in full.
+    """
 
     name = ""
 
-    def __init__(self, library: OptionLibrary) -> None:
+    def __init__(self, library: OptionLibrary, hold_after: int = 0) -> None:
         self.runner = _OptionRunner(library)
         self.done = False
+        self.hold_after = hold_after
+        self._held = 0
 
     @property
     def links(self) -> list[dict[str, Any]]:
@@ -154,13 +161,17 @@ class _OptionSequence(ABC):
     def reset(self, env: StartStateEnv) -> None:
         self.runner.reset()
         self.done = False
+        self._held = 0
         self._restart()
 
     def act(self, obs: np.ndarray, env: StartStateEnv) -> np.ndarray | None:
         raw = np.asarray(env.base.raw_features(), dtype=np.float64)
         if self.runner.current_finished(raw):
-            k = self._next_option(obs, raw)
+            k = None if self._held else self._next_option(obs, raw)
             if k is None:
+                if self._held < self.hold_after:
+                    self._held += 1
+                    return np.zeros(env.action_space.shape, dtype=np.float32)
                 self.done = True
                 return None
             self.runner.start(k)
@@ -182,8 +193,8 @@ class ChainController(_OptionSequence):
 
     name = "chain"
 
-    def __init__(self, library: OptionLibrary) -> None:
-        super().__init__(library)
+    def __init__(self, library: OptionLibrary, hold_after: int = 0) -> None:
+        super().__init__(library, hold_after)
         self.next_index = 0
 
     def _restart(self) -> None:
@@ -208,8 +219,9 @@ class LearnedController(_OptionSequence):
 
     name = "learned"
 
-    def __init__(self, library: OptionLibrary, model: Any, masking: bool, mask_ratio: float, max_decisions: int) -> None:
-        super().__init__(library)
+    def __init__(self, library: OptionLibrary, model: Any, masking: bool, mask_ratio: float, max_decisions: int,
+                 hold_after: int = 0) -> None:
+        super().__init__(library, hold_after)
         self.model = model
         self.masking = masking
         self.mask_ratio = mask_ratio

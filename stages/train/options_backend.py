@@ -193,6 +193,8 @@ class DemoArrays:
     states: np.ndarray  # (T+1, state)
     actions: np.ndarray  # (T, actions)
     observations: np.ndarray  # (T+1, obs) normalized
+    features: np.ndarray  # (T+1, obs) raw
+    demo_id: str = ""
 
 
 @dataclass
@@ -226,7 +228,32 @@ def load_demo_arrays(ctx: StageContext, demo: dict[str, Any], base_env: Any) -> 
     if actions.shape[1] != base_env.action_space.shape[0]:
         raise StageError(f"train: demo {demo['demo_id']} has {actions.shape[1]} action columns, the env "
                          f"controls {base_env.action_space.shape[0]} joints; record again")
-    return DemoArrays(states, actions, np.asarray(base_env.normalize(features), dtype=np.float32))
+    return DemoArrays(states, actions, np.asarray(base_env.normalize(features), dtype=np.float32),
+                      features, demo["demo_id"])
+
+
+def demo_pairs(arrays: DemoArrays, lo: int, hi: int, hold: int) -> tuple[np.ndarray, np.ndarray]:
+    """Behaviour-cloning pairs of one span, plus ``hold`` copies of (end state, zero command)."""
+    obs = np.concatenate([arrays.observations[lo:hi], np.repeat(arrays.observations[hi:hi + 1], hold, 0)])
+    act = np.concatenate([arrays.actions[lo:hi], np.zeros((hold, arrays.actions.shape[1]), np.float32)])
+    return obs, act
+
+
+def aligned_demos(ctx: StageContext, reference: DemoArrays, spans: list[tuple[int, int]], base_env: Any,
+                  height: float) -> list[tuple[DemoArrays, list[tuple[int, int]]]]:
+    """The other successful demos at the env's obstacle height, each with the reference spans
+    carried onto it by :func:`stages.train.demo_alignment.align_demo`."""
+    from stages.train.demo_alignment import align_demo
+
+    out = []
+    for demo in ctx.upstream("record").get("data", {}).get("demos", []):
+        if demo["demo_id"] == reference.demo_id or not demo.get("success"):
+            continue
+        if abs(float(demo.get("obstacle_height", height)) - height) > 1e-6:
+            continue
+        arrays = load_demo_arrays(ctx, demo, base_env)
+        out.append((arrays, align_demo(reference.features, arrays.features, base_env.feature_names, spans)))
+    return out
 
 
 def reference_tree(ctx: StageContext, demo_id: str) -> SegmentNode:
@@ -256,10 +283,20 @@ class OptionsBackend:
         env_config = ctx.env_config.model_dump()
         base = make_base_env(env_config)
         arrays = load_demo_arrays(ctx, demo, base)
+        n_steps = len(arrays.actions)
+        leaves = tree.leaves()
+        for leaf in leaves:
+            if not 0 <= leaf.start < leaf.end <= n_steps:
+                raise StageError(f"train: leaf node {leaf.id} spans [{leaf.start}, {leaf.end}) beyond "
+                                 f"the demo's {n_steps} steps")
+        others = []
+        if cfg.demos == "all":
+            spans = [(max(0, leaf.start - cfg.bc.context_steps), leaf.end) for leaf in leaves]
+            others = aligned_demos(ctx, arrays, spans + [(leaf.start, leaf.end) for leaf in leaves], base,
+                                   float(ctx.env_config.obstacle.height))
         base.close()
         plans, skipped = [], []
-        n_steps = len(arrays.actions)
-        for leaf in tree.leaves():
+        for k, leaf in enumerate(leaves):
             reward = leaf.reward
             if not reward or not reward.get("expression") or not reward.get("termination"):
                 raise StageError(f"train: leaf node {leaf.id} of {demo['demo_id']} has no reward "
@@ -269,22 +306,22 @@ class OptionsBackend:
                 skipped.append({"node_id": leaf.id, "reason": "reward failed validation: "
                                 + str(validation.get("reason", "not validated"))})
                 continue
-            if not 0 <= leaf.start < leaf.end <= n_steps:
-                raise StageError(f"train: leaf node {leaf.id} spans [{leaf.start}, {leaf.end}) beyond "
-                                 f"the demo's {n_steps} steps")
             lo, hi = max(0, leaf.start - cfg.bc.context_steps), leaf.end
+            # the reference's start state first: evaluations "from the demo" start there
+            starts = [arrays.states[leaf.start]] + [o.states[mapped[len(leaves) + k][0]] for o, mapped in others]
             spec = OptionSpec(
                 node_id=leaf.id, reward=reward["expression"], termination=reward["termination"],
                 step_limit=int(reward.get("step_limit") or 2 * (leaf.end - leaf.start) + 10),
-                start_states=arrays.states[leaf.start][None, :], env_config=env_config,
+                start_states=np.stack(starts), env_config=env_config,
                 position_noise=cfg.start_noise, velocity_noise=cfg.velocity_noise,
                 success_bonus=cfg.success_bonus, failure_penalty=cfg.failure_penalty,
                 action_mask=active_joints_mask(arrays.actions[lo:hi]) if cfg.hold_idle_joints else None,
                 meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
             )
-            hold = cfg.bc.hold_pairs
-            bc_obs = np.concatenate([arrays.observations[lo:hi], np.repeat(arrays.observations[hi:hi + 1], hold, 0)])
-            bc_act = np.concatenate([arrays.actions[lo:hi], np.zeros((hold, arrays.actions.shape[1]), np.float32)])
+            pairs = [demo_pairs(arrays, lo, hi, cfg.bc.hold_pairs)]
+            pairs += [demo_pairs(o, *mapped[k], cfg.bc.hold_pairs) for o, mapped in others]
+            bc_obs = np.concatenate([p[0] for p in pairs])
+            bc_act = np.concatenate([p[1] for p in pairs])
             plans.append(OptionPlan(leaf, spec, bc_obs, bc_act, len(plans)))
         if not plans:
             raise StageError(f"train: no leaf of {demo['demo_id']} has a validated reward "
@@ -369,6 +406,8 @@ class OptionsBackend:
         entries = []
         for p in plans:
             starts = [arrays.observations[p.node.start]]
+            if len(p.spec.start_states) > 1:
+                starts.extend(_observations_of(env_config, p.spec.start_states[1:]))
             if p.spec.chain_states is not None:
                 starts.extend(_observations_of(env_config, p.spec.chain_states))
             entries.append(OptionEntry(p.node.id, p.policy, p.spec.termination, p.spec.step_limit,
@@ -407,11 +446,14 @@ class OptionsBackend:
         from env.config import EnvConfig
         from env.features import feature_names as names_for
 
-        library = OptionLibrary(entries, env_config, names_for(EnvConfig.model_validate(env_config)))
-        max_steps = cfg.evaluation.max_steps or EnvConfig.model_validate(env_config).max_steps
+        env_cfg = EnvConfig.model_validate(env_config)
+        library = OptionLibrary(entries, env_config, names_for(env_cfg))
+        max_steps = cfg.evaluation.max_steps or env_cfg.max_steps
+        # after the last option: stand still long enough for the env's goal hold, plus slack
+        hold = math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 2
 
         t = time.perf_counter()
-        chain = film_and_eval(env_config, task_start, ChainController(library), _no_video(cfg.evaluation),
+        chain = film_and_eval(env_config, task_start, ChainController(library, hold), _no_video(cfg.evaluation),
                               eval_seeds, None)
         wall["chain_eval"] = time.perf_counter() - t
 
@@ -427,7 +469,7 @@ class OptionsBackend:
             hl_model.save(str(out_dir / "high_level.zip"))
             learned = film_and_eval(
                 env_config, task_start,
-                LearnedController(library, hl_model, hl.masking, hl.mask_ratio, max_decisions),
+                LearnedController(library, hl_model, hl.masking, hl.mask_ratio, max_decisions, hold),
                 _no_video(cfg.evaluation), eval_seeds, None)
             wall["high_level"] = time.perf_counter() - t
 
@@ -453,11 +495,11 @@ class OptionsBackend:
         # The best hierarchical episode, re-run with rendering.
         if cfg.evaluation.video:
             t = time.perf_counter()
-            candidates = [("chain", chain, ChainController(library))]
+            candidates = [("chain", chain, ChainController(library, hold))]
             if learned is not None:
                 candidates.append(("learned", learned, LearnedController(
                     library, hl_model, cfg.high_level.masking, cfg.high_level.mask_ratio,
-                    cfg.high_level.max_decisions or 2 * len(plans))))
+                    cfg.high_level.max_decisions or 2 * len(plans), hold)))
             name, res, controller = max(candidates, key=lambda c: _episode_key(best_episode(c[1]["episodes"])))
             seed = best_episode(res["episodes"])["seed"]
 

@@ -141,3 +141,22 @@ def test_small_range_features_do_not_outrank_a_long_drive():
     frames[:, idx["q_front_left_swivel"]] = 0.2 * drift  # a bigger drift, but never commanded
     commands = {"front_left_swivel": np.full(40, 0.05)}
     assert [r[0] for r in rank_changes(frames, NAMES, 10, 15, commands)] == ["base_x"]
+
+
+def test_reached_termination_stays_true_past_the_target_and_window_does_not(demo):
+    frames, _, bounds = demo
+    start, end = bounds[1]
+    seg = segment_frames(frames, start, end)
+    reached = derive_reward(frames, NAMES, start, end, DemoRewardConfig())
+    window = derive_reward(frames, NAMES, start, end, DemoRewardConfig(termination_mode="window"))
+    assert "abs(" in window.termination and "abs(" not in reached.termination
+    boom = NAMES.index("q_boom")
+    delta = seg[-1, boom] - seg[0, boom]
+    overshoot = seg[-1:].copy()
+    overshoot[0, boom] += 2.0 * delta  # gone well past the end value, the demonstrated way
+    backwards = seg[-1:].copy()
+    backwards[0, boom] = seg[0, boom] - delta  # moved the other way
+    done_reached, done_window = compile_expression(reached.termination), compile_expression(window.termination)
+    assert done_reached(seg)[0] == 0 and done_reached(seg)[-1] == 1
+    assert done_reached(overshoot)[0] == 1 and done_window(overshoot)[0] == 0
+    assert done_reached(backwards)[0] == 0 and done_window(backwards)[0] == 0

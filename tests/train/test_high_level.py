@@ -67,6 +67,22 @@ def test_chain_runs_every_option_in_order_and_logs_each_link(cloned) -> None:
     assert abs(raw[task_env.base.features["q_cabin"]]) > 0.2
 
 
+def test_a_finished_chain_holds_still_before_it_says_done(cloned) -> None:
+    library, task_env, _arrays, _plans = cloned
+    runs = {}
+    for hold in (0, 4):
+        controller = ChainController(library, hold_after=hold)
+        obs, _ = task_env.reset(seed=3)
+        controller.reset(task_env)
+        actions = []
+        while (action := controller.act(obs, task_env)) is not None:
+            actions.append(np.asarray(action))
+            obs, *_ = task_env.step(action)
+        runs[hold] = actions
+    assert len(runs[4]) == len(runs[0]) + 4
+    assert all(not a.any() for a in runs[4][-4:])
+
+
 def test_masks_allow_the_option_whose_start_is_nearest(cloned) -> None:
     library, task_env, _, _ = cloned
     semi = SemiMdpEnv(task_env, library, max_decisions=8, masking=True, mask_ratio=1.5)
