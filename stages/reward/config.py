@@ -36,7 +36,7 @@ class DemoRewardConfig(BaseModel):
     """Rewards for per-step progress toward the segment's end values, from the demo's log."""
 
     model_config = ConfigDict(extra="forbid")
-    backend_version: ClassVar[str] = "1"
+    backend_version: ClassVar[str] = "2"  # 2: "reached" terminations
 
     backend: Literal["demo"] = "demo"
     max_features: int = Field(3, ge=1, le=8, description="Most-changing features per segment.")
@@ -54,6 +54,12 @@ class DemoRewardConfig(BaseModel):
     )
     tolerance: float = Field(0.15, gt=0, lt=0.5, description="Termination tolerance, as a "
                              "fraction of each feature's change over the segment.")
+    reached_tolerance: float = Field(
+        0.05, gt=0, lt=0.5,
+        description="Tolerance of the 'reached' termination, as a fraction of each feature's change: "
+        "passing the end value counts, so it needs no wide window, and a wide one would end a long "
+        "drive metres early.",
+    )
     termination_mode: Literal["reached", "window"] = Field(
         "reached",
         description="reached: each gating feature has come within tolerance of its end value or gone "

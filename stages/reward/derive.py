@@ -38,6 +38,9 @@ COMMAND_FLOOR = 0.15
 #: Smallest termination tolerance (m or rad) when the change allows it: start states carry
 #: about 0.01 rad of noise, so a millimetre tolerance is a goal no option can hit reliably.
 TOLERANCE_FLOOR = 0.01
+#: Largest 'reached' tolerance (m or rad): 5 % of a 3 rad cabin turn left the cabin 9 degrees
+#: short, enough for the lowered arm to drag on the ground on the drive that followed.
+REACHED_CAP = 0.05
 #: A chosen feature joins the termination only if its normalized change is at least this
 #: fraction of the strongest one: incidental features are rewarded but do not gate success.
 TERMINATION_SHARE = 0.25
@@ -172,7 +175,12 @@ def derive_reward(
         terms.append(f"{number(weight)}*({distance_to('prev_' + name, target)} - "
                      f"{distance_to(name, target)})")
         # below half the change, so the termination stays false at the segment's start
-        tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), TOLERANCE_FLOOR))
+        if config.termination_mode == "reached":
+            # passing counts, so no wide window is needed: a 3 rad cabin turn ends within 0.05 rad
+            tolerance = max(min(config.reached_tolerance * abs(delta), REACHED_CAP),
+                            min(0.5 * abs(delta), TOLERANCE_FLOOR))
+        else:
+            tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), TOLERANCE_FLOOR))
         if change >= TERMINATION_SHARE * strongest:
             conditions.append(reached_condition(name, target, tolerance, delta)
                               if config.termination_mode == "reached"

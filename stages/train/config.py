@@ -181,6 +181,11 @@ class OptionsTrainConfig(BaseModel):
     hold_idle_joints: bool = Field(
         True, description="Options command only the joints their demo segment moves; the rest hold.",
     )
+    command_threshold: float = Field(
+        0.1, gt=0, le=1,
+        description="A joint counts as moved in a segment when its demo command exceeds this "
+        "(in [-1, 1]); keep it above the demos' command noise.",
+    )
     success_bonus: float = Field(10.0, ge=0, description="Added when the termination holds.")
     failure_penalty: float = Field(10.0, ge=0, description="Subtracted on fall or collision.")
     ppo_steps: int = Field(1_024, ge=0, description="PPO env steps per option (first pass).")

@@ -102,8 +102,13 @@ def masked_action(action: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     return action if mask is None else action * mask
 
 
-def active_joints_mask(demo_actions: np.ndarray, threshold: float = 1e-3) -> np.ndarray:
-    """1 for each action column the demonstration segment really commands, else 0."""
+def active_joints_mask(demo_actions: np.ndarray, threshold: float = 0.1) -> np.ndarray:
+    """1 for each action column the demonstration segment really commands, else 0.
+
+    The threshold sits above the recorder's command noise (std 0.02 on every joint, whose
+    maximum over a segment reaches about 0.08): with a lower one every joint counts as
+    commanded, and a cloned option then swings the cabin while it drives.
+    """
     return (np.abs(np.asarray(demo_actions)).max(axis=0) > threshold).astype(np.float64)
 
 

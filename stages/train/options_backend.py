@@ -267,7 +267,7 @@ class OptionsBackend:
     """Options per leaf, their chain, a learned high level, and flat PPO on the same budget."""
 
     name = "options"
-    version = "1"
+    version = "2"  # 2: every demo's aligned spans, noise-aware joint masks
 
     def __init__(self, config: OptionsTrainConfig) -> None:
         self.config = config
@@ -315,7 +315,8 @@ class OptionsBackend:
                 start_states=np.stack(starts), env_config=env_config,
                 position_noise=cfg.start_noise, velocity_noise=cfg.velocity_noise,
                 success_bonus=cfg.success_bonus, failure_penalty=cfg.failure_penalty,
-                action_mask=active_joints_mask(arrays.actions[lo:hi]) if cfg.hold_idle_joints else None,
+                action_mask=(active_joints_mask(arrays.actions[lo:hi], cfg.command_threshold)
+                             if cfg.hold_idle_joints else None),
                 meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
             )
             pairs = [demo_pairs(arrays, lo, hi, cfg.bc.hold_pairs)]
@@ -449,8 +450,8 @@ class OptionsBackend:
         env_cfg = EnvConfig.model_validate(env_config)
         library = OptionLibrary(entries, env_config, names_for(env_cfg))
         max_steps = cfg.evaluation.max_steps or env_cfg.max_steps
-        # after the last option: stand still long enough for the env's goal hold, plus slack
-        hold = math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 2
+        # after the last option: stand still for twice the env's goal hold (it rolls to a stop first)
+        hold = 2 * math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 5
 
         t = time.perf_counter()
         chain = film_and_eval(env_config, task_start, ChainController(library, hold), _no_video(cfg.evaluation),
