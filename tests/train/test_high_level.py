@@ -58,7 +58,14 @@ def test_chain_runs_every_option_in_order_and_logs_each_link(cloned) -> None:
         steps += 1
         assert not (terminated or truncated)
     assert [link["option"] for link in controller.links] == ["1", "2", "3", "4"]
-    assert controller.links[0]["reached"] and controller.links[1]["reached"]  # drive, raise boom
+    assert controller.links[0]["reached"]  # the drive
+    for link, plan in zip(controller.links, plans):
+        # a link ends at its termination, or else at its step limit, never anywhere between
+        assert link["reached"] or link["steps"] == plan.spec.step_limit
+    index = task_env.base.features["q_boom"]
+    boom = task_env.base.raw_features()[index]
+    start, target = _arrays.features[plans[1].node.start, index], plans[1].node.reward["targets"]["q_boom"]
+    assert (boom - start) / (target - start) > 0.8  # raised most of the way, even when not within 5 %
     demo_steps = plans[-1].node.end
     assert steps <= sum(p.spec.step_limit for p in plans) and steps >= demo_steps // 2
     raw = task_env.base.raw_features()

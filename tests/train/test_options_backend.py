@@ -14,7 +14,7 @@ from test_options_demo import make_demo_context
 
 from stages.base import StageError
 from stages.train.config import OptionsTrainConfig
-from stages.train.option_env import OptionEnv
+from stages.train.option_env import OptionEnv, active_joints_mask
 from stages.train.options_backend import OptionJob, OptionsBackend, train_option
 
 TINY = {
@@ -63,6 +63,15 @@ def test_option_env_pays_progress_ends_on_termination_and_truncates(tmp_path: Pa
         if terminated or truncated:
             break
     assert truncated and not terminated and not info["is_success"] and steps == drive.spec.step_limit
+
+
+def test_joint_masks_see_commands_not_the_recorders_noise() -> None:
+    rng = np.random.default_rng(0)
+    actions = 0.02 * rng.standard_normal((200, 4))  # the scripted recorder's command noise
+    actions[50:60, 1] += 0.6  # a real command
+    actions[120:125, 3] -= 0.15  # a small steering correction
+    assert active_joints_mask(actions).tolist() == [0.0, 1.0, 0.0, 1.0]
+    assert active_joints_mask(actions, threshold=1e-3).tolist() == [1.0, 1.0, 1.0, 1.0]
 
 
 def test_failed_validation_is_skipped_and_reported(tmp_path: Path) -> None:
