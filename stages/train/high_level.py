@@ -334,7 +334,7 @@ def train_high_level(env: SemiMdpEnv, config: Any, seed: int, tensorboard_dir: s
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.monitor import Monitor
 
-    from stages.train.sb3_utils import CurveRecorder
+    from stages.train.sb3_utils import CurveRecorder, silence_logger
 
     monitored = Monitor(env, info_keywords=("is_success",))
     model = MaskablePPO(
@@ -343,6 +343,7 @@ def train_high_level(env: SemiMdpEnv, config: Any, seed: int, tensorboard_dir: s
         ent_coef=config.ent_coef, seed=seed, device="cpu", verbose=0,
         tensorboard_log=tensorboard_dir,
     )
+    silence_logger(model, tensorboard_dir)
     curve = CurveRecorder()
     model.learn(total_timesteps=config.decisions, callback=curve, tb_log_name="high_level")
     return model, curve.rows

@@ -108,7 +108,13 @@ def train_option(job: OptionJob) -> dict[str, Any]:
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from stages.train.sb3_utils import CurveRecorder, behaviour_clone, save_atomically, seed_worker
+    from stages.train.sb3_utils import (
+        CurveRecorder,
+        behaviour_clone,
+        save_atomically,
+        seed_worker,
+        silence_logger,
+    )
 
     started = time.perf_counter()
     seed_worker(job.seed)
@@ -127,6 +133,7 @@ def train_option(job: OptionJob) -> dict[str, Any]:
         model = PPO.load(job.init_policy, env=envs, device="cpu", seed=job.seed)
     else:
         model = PPO("MlpPolicy", envs, seed=job.seed, device="cpu", verbose=0, **cfg.hyperparams.sb3_kwargs())
+    silence_logger(model)
     eval_env = OptionEnv(spec, seed=job.seed + 104729)
     has_chain = spec.chain_states is not None and len(spec.chain_states) > 0
     result: dict[str, Any] = {"node_id": spec.node_id, "tag": job.tag, "seed": job.seed}

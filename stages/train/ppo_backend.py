@@ -70,6 +70,7 @@ def train_ppo(
         CurveRecorder,
         latest_checkpoint,
         save_atomically,
+        silence_logger,
     )
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -108,6 +109,7 @@ def train_ppo(
             tensorboard_log=None if tb_dir is None else str(tb_dir), **hyperparams.sb3_kwargs(),
         )
         resumed_from = None
+    silence_logger(model, tb_dir)
     start_steps = int(model.num_timesteps)
     curve = CurveRecorder()
     curve.rows = curve_rows

@@ -37,6 +37,19 @@ def seed_worker(seed: int, threads: int = 1) -> None:
 # --------------------------------------------------------------------------- checkpoints
 
 
+def silence_logger(model: Any, tensorboard_dir: str | Path | None = None) -> Any:
+    """Without a TensorBoard folder, give ``model`` a logger with no outputs.
+
+    SB3's default (``configure_logger`` with no folder) creates an empty
+    ``/tmp/SB3-<time>`` folder on every ``learn()``: hundreds of them per pipeline run.
+    """
+    if tensorboard_dir is None:
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
 def latest_checkpoint(directory: Path) -> tuple[Path, int] | None:
     """The checkpoint with the most env steps in ``directory``, as (path, steps)."""
     if not directory.is_dir():
