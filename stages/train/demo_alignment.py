@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 #: Features the alignment compares (prefixes and names of ``env.features``).
 ALIGN_PREFIXES = ("q_",)
@@ -42,7 +43,7 @@ def dtw_path(reference: np.ndarray, other: np.ndarray, band: int | None = None) 
         raise ValueError("demo alignment: an empty sequence cannot be aligned")
     band = max(n, m) // 4 + 1 if band is None else band
     band = max(band, abs(n - m) + 1)
-    cost = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    cost = cdist(a, b)  # Euclidean; no (n, m, F) temporary (100 MB for two 650-step demos)
     acc = np.full((n + 1, m + 1), np.inf)
     acc[0, 0] = 0.0
     scale = m / n

@@ -298,8 +298,7 @@ class OptionsBackend:
                                  f"the demo's {n_steps} steps")
         others = []
         if cfg.demos == "all":
-            spans = [(max(0, leaf.start - cfg.bc.context_steps), leaf.end) for leaf in leaves]
-            others = aligned_demos(ctx, arrays, spans + [(leaf.start, leaf.end) for leaf in leaves], base,
+            others = aligned_demos(ctx, arrays, [(leaf.start, leaf.end) for leaf in leaves], base,
                                    float(ctx.env_config.obstacle.height))
         base.close()
         plans, skipped = [], []
@@ -315,7 +314,7 @@ class OptionsBackend:
                 continue
             lo, hi = max(0, leaf.start - cfg.bc.context_steps), leaf.end
             # the reference's start state first: evaluations "from the demo" start there
-            starts = [arrays.states[leaf.start]] + [o.states[mapped[len(leaves) + k][0]] for o, mapped in others]
+            starts = [arrays.states[leaf.start]] + [o.states[mapped[k][0]] for o, mapped in others]
             spec = OptionSpec(
                 node_id=leaf.id, reward=reward["expression"], termination=reward["termination"],
                 step_limit=int(reward.get("step_limit") or 2 * (leaf.end - leaf.start) + 10),
@@ -327,7 +326,8 @@ class OptionsBackend:
                 meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
             )
             pairs = [demo_pairs(arrays, lo, hi, cfg.bc.hold_pairs)]
-            pairs += [demo_pairs(o, *mapped[k], cfg.bc.hold_pairs) for o, mapped in others]
+            pairs += [demo_pairs(o, max(0, mapped[k][0] - cfg.bc.context_steps), mapped[k][1], cfg.bc.hold_pairs)
+                      for o, mapped in others]
             bc_obs = np.concatenate([p[0] for p in pairs])
             bc_act = np.concatenate([p[1] for p in pairs])
             plans.append(OptionPlan(leaf, spec, bc_obs, bc_act, len(plans)))
