@@ -126,3 +126,18 @@ def test_options_backend_learns_options_and_reports_everything(tmp_path: Path) -
     for key, path in out.artifacts.items():  # artifacts are files the pipeline can check
         assert ctx.abs(path).exists(), key
     assert {"option_curves", "high_level", "ppo_policy", "evaluation"} <= set(out.artifacts)
+
+
+def test_every_demo_adds_its_aligned_phase_to_each_option(tmp_path: Path) -> None:
+    config = OptionsTrainConfig.model_validate({"ppo_steps": 0})
+    ctx = make_demo_context(tmp_path, config)
+    demos = ctx.results["record"]["data"]["demos"]
+    demos.append({**demos[0], "demo_id": "demo_001"})  # a second demo: the same recording
+    _, _, arrays, plans, _ = OptionsBackend(config).plan(ctx)
+    reference = OptionsBackend(config.model_copy(update={"demos": "reference"})).plan(ctx)[3]
+    for both, alone in zip(plans, reference):
+        assert len(both.spec.start_states) == 2 and len(alone.spec.start_states) == 1
+        # an identical demo aligns onto the reference's own spans: twice the same pairs and start
+        np.testing.assert_array_equal(both.spec.start_states[1], arrays.states[both.node.start])
+        np.testing.assert_array_equal(both.bc_observations, np.concatenate([alone.bc_observations] * 2))
+        np.testing.assert_array_equal(both.bc_actions, np.concatenate([alone.bc_actions] * 2))
