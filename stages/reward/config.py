@@ -36,7 +36,7 @@ class DemoRewardConfig(BaseModel):
     """Rewards for per-step progress toward the segment's end values, from the demo's log."""
 
     model_config = ConfigDict(extra="forbid")
-    backend_version: ClassVar[str] = "2"  # 2: "reached" terminations
+    backend_version: ClassVar[str] = "3"  # 2: "reached" terminations; 3: latched gates, travel gate
 
     backend: Literal["demo"] = "demo"
     max_features: int = Field(3, ge=1, le=8, description="Most-changing features per segment.")
@@ -63,9 +63,16 @@ class DemoRewardConfig(BaseModel):
     termination_mode: Literal["reached", "window"] = Field(
         "reached",
         description="reached: each gating feature has come within tolerance of its end value or gone "
-        "past it in the demonstrated direction (once true it stays true while the motion goes on); "
-        "window: each is within tolerance of its end value at the same moment (a conjunction of "
-        "windows that several motions must hit together, easily missed off the demonstration).",
+        "past it in the demonstrated direction, at any step since the option started (the gates "
+        "latch; node.reward.termination_latched says so); window: each is within tolerance of its "
+        "end value at the same moment (a conjunction of windows that several motions must hit "
+        "together, easily missed off the demonstration).",
+    )
+    travel_gate: float | None = Field(
+        1.0, gt=0,
+        description="A segment whose chassis travels at least this many metres along x is a drive: "
+        "base_x joins its reward and gates its termination, whatever its share of the demo's range "
+        "(null: only by that share).",
     )
     step_limit_factor: float = Field(2.0, ge=1, le=10, description="Step limit = factor x segment "
                                      "length + slack.")
@@ -77,7 +84,7 @@ class TransformersRewardConfig(BaseModel):
     """A local text LLM writes rewards from the annotations (source report §6.4.4)."""
 
     model_config = ConfigDict(extra="forbid")
-    backend_version: ClassVar[str] = "1"
+    backend_version: ClassVar[str] = "2"  # 2: the demo fallback's latched terminations
 
     backend: Literal["transformers"] = "transformers"
     model: str = Field(

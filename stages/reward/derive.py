@@ -9,7 +9,9 @@ radians compare), and writes three things in the safe expression language:
   the demonstrated segment earns about ``scale``, minus a small penalty on tilt *rates*
   (``base_wx``, ``base_wy``: shaking, not a tilt the segment may need);
 - termination: every gating feature within tolerance of its end value, or past it in the
-  demonstrated direction (``termination_mode``, default "reached");
+  demonstrated direction (``termination_mode``, default "reached", whose gates latch: see
+  :mod:`stages.reward.termination`); a segment whose chassis travels ``travel_gate`` metres
+  or more always has ``base_x`` among its gates;
 - step limit: ``factor x length + slack``.
 """
 
@@ -78,6 +80,7 @@ class DerivedReward:
     tolerances: dict[str, float] = field(default_factory=dict)
     changes: dict[str, float] = field(default_factory=dict)  # normalized change per feature
     weak: bool = False  # no feature passed min_change: the strongest one was used anyway
+    latched: bool = False  # each gate of the termination counts once reached (stages.reward.termination)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -89,6 +92,7 @@ class DerivedReward:
             "tolerances": self.tolerances,
             "changes": self.changes,
             "weak": self.weak,
+            "latched": self.latched,
         }
 
 
@@ -160,6 +164,9 @@ def derive_reward(
     weak = not chosen
     if weak:
         chosen = ranked[:1]
+    travel = _travel(ranked, config.travel_gate)
+    if travel is not None and travel not in chosen:
+        chosen.append(travel)
     step_limit = int(np.ceil(config.step_limit_factor * (end - start))) + config.step_limit_slack
     if not chosen:
         # Nothing moved beyond noise: the segment is a pause; reward keeping still.
@@ -181,7 +188,7 @@ def derive_reward(
                             min(0.5 * abs(delta), TOLERANCE_FLOOR))
         else:
             tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), TOLERANCE_FLOOR))
-        if change >= TERMINATION_SHARE * strongest:
+        if change >= TERMINATION_SHARE * strongest or (name, change, delta) == travel:
             conditions.append(reached_condition(name, target, tolerance, delta)
                               if config.termination_mode == "reached"
                               else f"{distance_to(name, target)} < {number(tolerance)}")
@@ -198,7 +205,21 @@ def derive_reward(
         tolerances=tolerances,
         changes=changes,
         weak=weak,
+        latched=config.termination_mode == "reached",
     )
+
+
+def _travel(ranked: list[tuple[str, float, float]], gate: float | None) -> tuple[str, float, float] | None:
+    """The ``base_x`` entry of ``ranked`` when the chassis travels at least ``gate`` metres.
+
+    Normalized by the whole demo's 20 m of travel, the 2.6 m drive over the obstacle ranks
+    below the arm joints that move meanwhile and was left out of the termination: the
+    option ended when the arm was posed, 0.5 m into the drive, with the rear wheels over
+    the box (chain replays).
+    """
+    if gate is None:
+        return None
+    return next((r for r in ranked if r[0] == "base_x" and abs(r[2]) >= gate), None)
 
 
 def _stability_term(seg: np.ndarray, index: dict[str, int], config: DemoRewardConfig) -> str:

@@ -17,8 +17,9 @@ from env.features import feature_groups, feature_names
 from stages.base import StageError
 from stages.reward.config import DemoRewardConfig, TransformersRewardConfig, ValidationSettings
 from stages.reward.derive import derive_reward, segment_frames
-from stages.reward.expression import CompiledExpression, ExpressionError, compile_expression
+from stages.reward.expression import ExpressionError, compile_expression
 from stages.reward.tasks import DemoTask, LeafTask, load_commands, load_feature_log
+from stages.reward.termination import Termination
 from stages.reward.validation import Baselines, RolloutSource, make_baselines, validate_reward
 
 
@@ -59,7 +60,7 @@ def advantage(validation: dict[str, Any]) -> float:
 
 
 def judge_candidate(
-    candidate: dict[str, Any], termination: CompiledExpression, seg: np.ndarray, baselines: Baselines,
+    candidate: dict[str, Any], termination: Termination, seg: np.ndarray, baselines: Baselines,
     settings: ValidationSettings, names: list[str], groups: dict[str, list[str]],
 ) -> dict[str, Any]:
     """A candidate as stored in the manifest: its text, compile error or validation."""
@@ -90,7 +91,7 @@ def reward_leaf(
     derived = derive_reward(frames, names, leaf.start, leaf.end, demo_config, commands)
     seg = segment_frames(frames, leaf.start, leaf.end)
     baselines = make_baselines(source, leaf.start, len(seg) - 1, settings, seed)
-    termination = compile_expression(derived.termination, names, groups)
+    termination = Termination(derived.termination, names, groups, latched=derived.latched)
     demo_reward = compile_expression(derived.expression, names, groups)
     demo_validation = validate_reward(demo_reward, termination, seg, baselines, settings)
 
@@ -99,6 +100,7 @@ def reward_leaf(
     passing = [c for c in candidates if c["passed"]]
     node: dict[str, Any] = {
         "termination": derived.termination,
+        "termination_latched": derived.latched,
         "step_limit": derived.step_limit,
         "derived": derived.as_dict(),
     }

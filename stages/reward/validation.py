@@ -3,7 +3,8 @@
 A reward passes when, on the demonstrated segment:
 
 - it is finite on every frame (and on the baseline rollouts);
-- the termination is false at the segment's start and true at its end;
+- the termination is false at the segment's start and true at its end (a latched one:
+  every gate reached by then, :mod:`stages.reward.termination`);
 - the demonstrated segment's return beats holding still (zero actions from the segment's
   start state, run in the env) and each random-action rollout by a margin
   (``margin x max(|demo|, |baseline|)``, at least ``min_gap``);
@@ -23,6 +24,7 @@ import numpy as np
 
 from stages.reward.config import ValidationSettings
 from stages.reward.expression import CompiledExpression
+from stages.reward.termination import Termination
 
 
 class RolloutSource(Protocol):
@@ -73,7 +75,7 @@ def _gap(settings: ValidationSettings, demo: float, baseline: float) -> float:
 
 def validate_reward(
     reward: CompiledExpression,
-    termination: CompiledExpression,
+    termination: CompiledExpression | Termination,
     demo_frames: np.ndarray,
     baselines: Baselines,
     settings: ValidationSettings,

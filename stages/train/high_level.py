@@ -34,6 +34,7 @@ class OptionEntry:
     step_limit: int
     start_observations: np.ndarray  # normalized observations of its start-state pool
     action_mask: np.ndarray | None = None  # joints it drives (see OptionSpec.action_mask)
+    termination_latched: bool = False  # see OptionSpec.termination_latched
 
 
 class OptionLibrary:
@@ -42,12 +43,13 @@ class OptionLibrary:
     def __init__(self, entries: Sequence[OptionEntry], env_config: dict[str, Any], feature_names: Sequence[str]):
         from stable_baselines3 import PPO
 
-        from stages.reward.expression import compile_expression
+        from stages.reward.termination import Termination
 
         groups = feature_groups(EnvConfig.model_validate(env_config))
         self.entries = list(entries)
         self.policies = [PPO.load(e.policy_path, device="cpu") for e in self.entries]
-        self.terminations = [compile_expression(e.termination, list(feature_names), groups) for e in self.entries]
+        self.terminations = [Termination(e.termination, list(feature_names), groups, e.termination_latched)
+                             for e in self.entries]
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -57,7 +59,15 @@ class OptionLibrary:
         return masked_action(action, self.entries[k].action_mask)
 
     def reached(self, k: int, raw: np.ndarray, prev_raw: np.ndarray) -> bool:
-        return bool(self.terminations[k](raw, prev_raw) > 0.5)
+        """Option ``k``'s termination at this state alone (no run behind it)."""
+        return self.terminations[k].holds(raw, prev_raw)
+
+    def start_run(self, k: int) -> None:
+        self.terminations[k].reset()
+
+    def run_reached(self, k: int, raw: np.ndarray, prev_raw: np.ndarray) -> bool:
+        """Has option ``k``'s current run terminated at this state (latched gates kept)?"""
+        return self.terminations[k].step(raw, prev_raw)
 
     def start_distances(self, obs: np.ndarray) -> np.ndarray:
         """RMS distance (normalized units) from ``obs`` to each option's nearest start state."""
@@ -105,7 +115,7 @@ class _OptionRunner:
         if self.current is None:
             return True
         k = self.current
-        if self._steps > 0 and self._last_raw is not None and self.library.reached(k, raw, self._last_raw):
+        if self._steps > 0 and self._last_raw is not None and self.library.run_reached(k, raw, self._last_raw):
             self._close(True)
             return True
         if self._steps >= self.library.entries[k].step_limit:
@@ -121,6 +131,7 @@ class _OptionRunner:
     def start(self, k: int) -> None:
         self.current = k
         self._steps = 0
+        self.library.start_run(k)
 
     def act(self, obs: np.ndarray, raw: np.ndarray) -> np.ndarray:
         action = self.library.action(self.current, obs)
@@ -307,12 +318,13 @@ class SemiMdpEnv(gym.Env):
         total, terminated, truncated, info, steps = 0.0, False, False, {}, 0
         obs = self._obs
         limit = self.library.entries[k].step_limit
+        self.library.start_run(k)
         while steps < limit:
             obs, reward, terminated, truncated, info = self.task_env.step(self.library.action(k, obs))
             steps += 1
             total += float(reward)
             raw = np.asarray(base.raw_features(), dtype=np.float64)
-            if terminated or truncated or self.library.reached(k, raw, prev_raw):
+            if terminated or truncated or self.library.run_reached(k, raw, prev_raw):
                 break
             prev_raw = raw
         self.env_steps += steps

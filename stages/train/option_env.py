@@ -138,6 +138,7 @@ class OptionSpec:
     failure_penalty: float = 10.0
     env_factory: str | None = None
     action_mask: np.ndarray | None = None  # 1 = the option drives this joint, 0 = holds it
+    termination_latched: bool = False  # node.reward.termination_latched (stages.reward.termination)
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -217,12 +218,13 @@ class OptionEnv(StartStateEnv):
             spec.env_factory, render_mode, seed,
         )
         from stages.reward.expression import compile_expression
+        from stages.reward.termination import Termination
 
         self.spec = spec
         names = list(self.base.feature_names)
         groups = feature_groups(EnvConfig.model_validate(spec.env_config))
         self.reward_fn = compile_expression(spec.reward, names, groups)
-        self.termination_fn = compile_expression(spec.termination, names, groups)
+        self.termination = Termination(spec.termination, names, groups, spec.termination_latched)
         self.chain_states = (
             None if spec.chain_states is None or len(spec.chain_states) == 0
             else np.asarray(spec.chain_states, dtype=np.float64)
@@ -250,6 +252,7 @@ class OptionEnv(StartStateEnv):
         obs, info = self._reset_to(state, seed)
         self._prev_raw = np.asarray(self.base.raw_features(), dtype=np.float64)
         self._steps = 0
+        self.termination.reset()
         return obs, info
 
     def step(self, action):
@@ -257,7 +260,7 @@ class OptionEnv(StartStateEnv):
         obs, task_reward, base_terminated, base_truncated, info = self.base.step(action)
         raw = np.asarray(self.base.raw_features(), dtype=np.float64)
         reason = termination_reason(info)
-        reached = bool(self.termination_fn(raw, self._prev_raw) > 0.5) or reason in GOAL_REASONS
+        reached = self.termination.step(raw, self._prev_raw) or reason in GOAL_REASONS
         failed = bool(base_terminated) and not reached
         reward = float(self.reward_fn(raw, self._prev_raw))
         if not np.isfinite(reward):

@@ -274,7 +274,7 @@ class OptionsBackend:
     """Options per leaf, their chain, a learned high level, and flat PPO on the same budget."""
 
     name = "options"
-    version = "2"  # 2: every demo's aligned spans, noise-aware joint masks
+    version = "3"  # 2: every demo's aligned spans, noise-aware joint masks; 3: latched terminations
 
     def __init__(self, config: OptionsTrainConfig) -> None:
         self.config = config
@@ -323,6 +323,7 @@ class OptionsBackend:
                 success_bonus=cfg.success_bonus, failure_penalty=cfg.failure_penalty,
                 action_mask=(active_joints_mask(arrays.actions[lo:hi], cfg.command_threshold)
                              if cfg.hold_idle_joints else None),
+                termination_latched=bool(reward.get("termination_latched", False)),
                 meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
             )
             pairs = [demo_pairs(arrays, lo, hi, cfg.bc.hold_pairs)]
@@ -419,7 +420,8 @@ class OptionsBackend:
             if p.spec.chain_states is not None:
                 starts.extend(_observations_of(env_config, p.spec.chain_states))
             entries.append(OptionEntry(p.node.id, p.policy, p.spec.termination, p.spec.step_limit,
-                                       np.asarray(starts, dtype=np.float32), p.spec.action_mask))
+                                       np.asarray(starts, dtype=np.float32), p.spec.action_mask,
+                                       p.spec.termination_latched))
         return entries
 
     def _rollout_job(self, ctx: StageContext, plans: list[OptionPlan], task_start: np.ndarray, seed: int) -> dict:
@@ -427,8 +429,8 @@ class OptionsBackend:
         return {"seed": seed, "env_config": env_config, "start_states": task_start,
                 "position_noise": self.config.evaluation.start_noise,
                 "velocity_noise": self.config.evaluation.start_noise,
-                "entries": [(p.node.id, p.policy, p.spec.termination, p.spec.step_limit, p.spec.action_mask)
-                            for p in plans]}
+                "entries": [(p.node.id, p.policy, p.spec.termination, p.spec.step_limit, p.spec.action_mask,
+                             p.spec.termination_latched) for p in plans]}
 
     # ------------------------------------------------------------------ high level and results
     def _finish(self, ctx, demo, tree, arrays, plans, skipped, chain_passes, chain_steps, wall, t0) -> StageOutput:
@@ -579,8 +581,8 @@ def _chain_rollout(job: dict[str, Any]) -> dict[str, Any]:
     """Top-level wrapper: build the entries from tuples, then roll the chain out once."""
     from stages.train.high_level import OptionEntry, collect_chain_states
 
-    entries = [OptionEntry(i, path, term, limit, np.zeros((1, 1), dtype=np.float32), mask)
-               for i, path, term, limit, mask in job["entries"]]
+    entries = [OptionEntry(i, path, term, limit, np.zeros((1, 1), dtype=np.float32), mask, latched)
+               for i, path, term, limit, mask, latched in job["entries"]]
     return collect_chain_states({**job, "entries": entries})
 
 

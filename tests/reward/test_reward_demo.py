@@ -160,3 +160,26 @@ def test_reached_termination_stays_true_past_the_target_and_window_does_not(demo
     assert done_reached(seg)[0] == 0 and done_reached(seg)[-1] == 1
     assert done_reached(overshoot)[0] == 1 and done_window(overshoot)[0] == 0
     assert done_reached(backwards)[0] == 0 and done_window(backwards)[0] == 0
+
+
+def test_a_drive_of_a_metre_or_more_gates_the_termination_whatever_its_share():
+    frames = np.zeros((41, len(NAMES)))
+    idx = {n: i for i, n in enumerate(NAMES)}
+    frames[:, idx["base_x"]] = np.linspace(0, 20, 41)  # 2.5 m in the segment: 1/8 of the demo's range
+    ramp = np.r_[np.zeros(10), np.linspace(0, 1, 6), np.ones(25)]
+    for joint in ("q_boom", "q_dipper", "q_telescope"):  # each its whole range in the segment
+        frames[:, idx[joint]] = 1.5 * ramp
+    gated = derive_reward(frames, NAMES, 10, 15, DemoRewardConfig())
+    ungated = derive_reward(frames, NAMES, 10, 15, DemoRewardConfig(travel_gate=None))
+    assert "base_x" not in ungated.features and "base_x" not in ungated.termination
+    assert "base_x" in gated.features and "base_x >" in gated.termination
+    assert gated.latched  # "reached" gates latch; a window conjunction does not
+    assert not derive_reward(frames, NAMES, 10, 15, DemoRewardConfig(termination_mode="window")).latched
+    # arm posed, chassis 0.5 m into its drive: not done; at the end of the drive: done
+    done = compile_expression(gated.termination)
+    arm_posed = frames[15].copy()
+    arm_posed[idx["base_x"]] = frames[10, idx["base_x"]] + 0.5
+    assert done(arm_posed) == 0 and done(frames[15]) == 1
+    short = frames.copy()
+    short[:, idx["base_x"]] = np.linspace(0, 3.2, 41)  # 0.4 m in the segment: below the gate
+    assert "base_x" not in derive_reward(short, NAMES, 10, 15, DemoRewardConfig()).termination

@@ -65,6 +65,31 @@ def test_option_env_pays_progress_ends_on_termination_and_truncates(tmp_path: Pa
     assert truncated and not terminated and not info["is_success"] and steps == drive.spec.step_limit
 
 
+def test_a_latched_termination_keeps_gates_reached_earlier_in_the_run(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    _config, _ctx, (_demo, _tree, arrays, plans, _skipped) = plan(tmp_path)
+    drive = plans[0]
+    probe = OptionEnv(drive.spec, seed=0)
+    probe.reset(seed=1)
+    x0 = float(probe.base.raw_features()[probe.base.feature_names.index("base_x")])
+    # never both at one instant: within 0.15 m of the start (the first step), then 1 m on
+    both = f"base_x < {x0 + 0.15:.4f} and base_x > {x0 + 1.0:.4f}"
+    ends = {}
+    for latched in (False, True):
+        env = OptionEnv(replace(drive.spec, termination=both, termination_latched=latched), seed=0)
+        for _ in range(2):  # the second run must not inherit the first one's gates
+            env.reset(seed=1)
+            for steps, action in enumerate(arrays.actions[drive.node.start:drive.node.end], start=1):
+                _, _, terminated, truncated, info = env.step(action)
+                if terminated or truncated:
+                    break
+            ends.setdefault(latched, []).append((info["is_success"], steps))
+    assert all(not success for success, _ in ends[False])
+    assert ends[True][0] == ends[True][1] and ends[True][0][0]
+    assert ends[True][0][1] < drive.node.end - drive.node.start
+
+
 def test_joint_masks_see_commands_not_the_recorders_noise() -> None:
     rng = np.random.default_rng(0)
     actions = 0.02 * rng.standard_normal((200, 4))  # the scripted recorder's command noise

@@ -1,0 +1,53 @@
+"""Latched terminations: each gate of a conjunction counts once it has held during the run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from env.features import feature_groups
+from stages.reward.expression import ExpressionError
+from stages.reward.termination import Termination, gate_texts
+
+from .fakes import NAMES
+
+X, H = NAMES.index("base_x"), NAMES.index("shovel_h")
+
+
+def frames_of(xs, hs):
+    frames = np.zeros((len(xs), len(NAMES)))
+    frames[:, X], frames[:, H] = xs, hs
+    return frames
+
+
+def make(text, latched):
+    return Termination(text, NAMES, feature_groups(), latched=latched)
+
+
+def test_gates_are_the_top_level_conjuncts():
+    assert gate_texts("base_x > 4.7 and shovel_h < 1.37") == ["base_x > 4.7", "shovel_h < 1.37"]
+    assert gate_texts("base_x > 4.7 or shovel_h < 1.37") == ["base_x > 4.7 or shovel_h < 1.37"]
+    assert gate_texts(" base_x > 1 ") == ["base_x > 1"]
+    with pytest.raises(ExpressionError):
+        make("base_x > 1 and __import__('os')", latched=True)
+
+
+def test_a_gate_reached_earlier_still_counts_when_latched():
+    # the shovel dips below 1.37 before the chassis passes 4.7 m, then rises again
+    run = frames_of([4.0, 4.5, 4.6, 4.8, 5.0], [2.1, 1.35, 2.1, 2.1, 2.1])
+    latched, plain = make("base_x > 4.7 and shovel_h < 1.37", True), make("base_x > 4.7 and shovel_h < 1.37", False)
+    assert list(latched(run)) == [0, 0, 0, 1, 1]
+    assert list(plain(run)) == [0, 0, 0, 0, 0]
+    latched.reset()
+    steps = [latched.step(run[i], run[i - 1]) for i in range(1, len(run))]
+    assert steps == [False, False, True, True]
+    assert not latched.holds(run[3])  # one state alone: the shovel is up there
+    latched.reset()  # a new run forgets the dip
+    assert not latched.step(run[3], run[2])
+
+
+def test_plain_and_latched_agree_on_a_single_condition():
+    run = frames_of([4.0, 4.8, 4.6], [0, 0, 0])
+    plain, latched = make("base_x > 4.7", False), make("base_x > 4.7", True)
+    assert list(plain(run)) == [0, 1, 0]
+    assert list(latched(run)) == [0, 1, 1]  # latched: once passed, done
