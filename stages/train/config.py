@@ -179,12 +179,25 @@ class OptionsTrainConfig(BaseModel):
     )
     velocity_noise: float = Field(0.01, ge=0, description="Std of the noise on joint velocities.")
     hold_idle_joints: bool = Field(
-        True, description="Options command only the joints their demo segment moves; the rest hold.",
+        True, description="Options command only the joints their demos command in their phase (see "
+        "mask_share); the rest hold.",
     )
     command_threshold: float = Field(
         0.1, gt=0, le=1,
         description="A joint counts as moved in a segment when its demo command exceeds this "
         "(in [-1, 1]); keep it above the demos' command noise.",
+    )
+    idle_joints: Literal["hold", "demo_pose"] = Field(
+        "hold",
+        description="What the joints an option does not drive do: hold: zero command, they stay "
+        "wherever the previous option left them; demo_pose: servo to the reference demo's position "
+        "at the segment's start (a stance the option was shown; on stepping.json it tipped the "
+        "chain more often: goal 0.4 against 0.6).",
+    )
+    mask_share: float = Field(
+        0.25, gt=0, le=1,
+        description="With demos 'all', a joint the reference does not command in a segment is still "
+        "the option's when at least this share of all demos command it in their aligned phase.",
     )
     success_bonus: float = Field(10.0, ge=0, description="Added when the termination holds.")
     failure_penalty: float = Field(10.0, ge=0, description="Subtracted on fall or collision.")

@@ -21,7 +21,13 @@ import numpy as np
 
 from env.config import EnvConfig
 from env.features import feature_groups
-from stages.train.option_env import GOAL_REASONS, StartStateEnv, masked_action, termination_reason
+from stages.train.option_env import (
+    GOAL_REASONS,
+    IdlePosture,
+    StartStateEnv,
+    masked_action,
+    termination_reason,
+)
 
 
 @dataclass
@@ -35,6 +41,7 @@ class OptionEntry:
     start_observations: np.ndarray  # normalized observations of its start-state pool
     action_mask: np.ndarray | None = None  # joints it drives (see OptionSpec.action_mask)
     termination_latched: bool = False  # see OptionSpec.termination_latched
+    hold_targets: np.ndarray | None = None  # see OptionSpec.hold_targets
 
 
 class OptionLibrary:
@@ -50,13 +57,17 @@ class OptionLibrary:
         self.policies = [PPO.load(e.policy_path, device="cpu") for e in self.entries]
         self.terminations = [Termination(e.termination, list(feature_names), groups, e.termination_latched)
                              for e in self.entries]
+        self.postures = [None if e.hold_targets is None else IdlePosture(env_config, e.hold_targets)
+                         for e in self.entries]
 
     def __len__(self) -> int:
         return len(self.entries)
 
-    def action(self, k: int, obs: np.ndarray) -> np.ndarray:
+    def action(self, k: int, obs: np.ndarray, raw: np.ndarray | None = None) -> np.ndarray:
+        """Option ``k``'s command at ``obs``; ``raw`` (this state's features) lets its idle
+        joints servo to their posture targets, as in its training env."""
         action, _ = self.policies[k].predict(obs, deterministic=True)
-        return masked_action(action, self.entries[k].action_mask)
+        return masked_action(action, self.entries[k].action_mask, self.postures[k], raw)
 
     def reached(self, k: int, raw: np.ndarray, prev_raw: np.ndarray) -> bool:
         """Option ``k``'s termination at this state alone (no run behind it)."""
@@ -134,7 +145,7 @@ class _OptionRunner:
         self.library.start_run(k)
 
     def act(self, obs: np.ndarray, raw: np.ndarray) -> np.ndarray:
-        action = self.library.action(self.current, obs)
+        action = self.library.action(self.current, obs, raw)
         self._steps += 1
         self.total_steps += 1
         self._last_raw = raw
@@ -320,7 +331,7 @@ class SemiMdpEnv(gym.Env):
         limit = self.library.entries[k].step_limit
         self.library.start_run(k)
         while steps < limit:
-            obs, reward, terminated, truncated, info = self.task_env.step(self.library.action(k, obs))
+            obs, reward, terminated, truncated, info = self.task_env.step(self.library.action(k, obs, prev_raw))
             steps += 1
             total += float(reward)
             raw = np.asarray(base.raw_features(), dtype=np.float64)

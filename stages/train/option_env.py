@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 from env.config import EnvConfig
-from env.features import feature_groups
+from env.features import feature_groups, feature_names
 
 #: Termination reasons of the base env that mean the task itself was achieved.
 GOAL_REASONS = frozenset({"goal", "goal_reached", "success"})
@@ -96,10 +96,54 @@ def perturb_joints(base: Any, rng: np.random.Generator, position_std: float, vel
     mujoco.mj_forward(model, data)
 
 
-def masked_action(action: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
-    """The commands an option really sends: zero (hold) where its mask is 0."""
+#: Share of an idle joint's distance to its posture target closed per control step.
+POSTURE_GAIN = 0.5
+
+
+class IdlePosture:
+    """Commands that servo an option's idle joints to the demonstration's pose at its segment start.
+
+    ``targets`` holds one position per action column, NaN where the option drives the joint
+    itself (or the joint has no position, a wheel). With plain zero commands idle joints stay
+    wherever the chain left them: after the rear wheels came down the stabilizers were off by
+    up to 0.12 rad, a stance the goal drive had never been shown, and its policy reversed at
+    full speed 2 m short of its end; with the stabilizers put back at the demo's angles it
+    arrived (chain replay).
+    """
+
+    def __init__(self, env_config: dict[str, Any], targets: np.ndarray) -> None:
+        from env.robot_spec import JOINT_SPECS
+
+        cfg = EnvConfig.model_validate(env_config)
+        names = list(feature_names(cfg))
+        joints = list(cfg.controlled_joints)
+        targets = np.asarray(targets, dtype=np.float64)
+        if targets.shape != (len(joints),):
+            raise ValueError(f"posture targets: {targets.shape} for {len(joints)} action columns")
+        columns = [i for i, t in enumerate(targets) if np.isfinite(t) and f"q_{joints[i]}" in names]
+        self.columns = np.array(columns, dtype=np.intp)
+        self.features = np.array([names.index(f"q_{joints[i]}") for i in columns], dtype=np.intp)
+        self.targets = targets[self.columns]
+        self.rate = np.array([POSTURE_GAIN / (JOINT_SPECS[joints[i]].vmax * cfg.control_dt) for i in columns])
+
+    def apply(self, action: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        action = np.array(action, dtype=np.float64)
+        action[self.columns] = np.clip((self.targets - np.asarray(raw)[self.features]) * self.rate, -1.0, 1.0)
+        return action
+
+
+def masked_action(action: np.ndarray, mask: np.ndarray | None, posture: IdlePosture | None = None,
+                  raw: np.ndarray | None = None) -> np.ndarray:
+    """The commands an option really sends: zero (hold) where its mask is 0, or, with a
+    ``posture`` and the current ``raw`` features, the servo back to the demo's pose there."""
     action = np.asarray(action, dtype=np.float64).reshape(-1)
-    return action if mask is None else action * mask
+    action = action if mask is None else action * mask
+    return action if posture is None or raw is None else posture.apply(action, raw)
+
+
+def posture_targets(mask: np.ndarray, joint_positions: dict[str, float], joints: list[str]) -> np.ndarray:
+    """Per action column: the demo's position of each idle joint (mask 0), NaN elsewhere."""
+    return np.array([joint_positions.get(j, np.nan) if m == 0 else np.nan for m, j in zip(mask, joints)])
 
 
 def active_joints_mask(demo_actions: np.ndarray, threshold: float = 0.1) -> np.ndarray:
@@ -139,6 +183,7 @@ class OptionSpec:
     env_factory: str | None = None
     action_mask: np.ndarray | None = None  # 1 = the option drives this joint, 0 = holds it
     termination_latched: bool = False  # node.reward.termination_latched (stages.reward.termination)
+    hold_targets: np.ndarray | None = None  # idle joints' demo positions (IdlePosture), NaN = none
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -225,6 +270,7 @@ class OptionEnv(StartStateEnv):
         groups = feature_groups(EnvConfig.model_validate(spec.env_config))
         self.reward_fn = compile_expression(spec.reward, names, groups)
         self.termination = Termination(spec.termination, names, groups, spec.termination_latched)
+        self.posture = None if spec.hold_targets is None else IdlePosture(spec.env_config, spec.hold_targets)
         self.chain_states = (
             None if spec.chain_states is None or len(spec.chain_states) == 0
             else np.asarray(spec.chain_states, dtype=np.float64)
@@ -256,7 +302,7 @@ class OptionEnv(StartStateEnv):
         return obs, info
 
     def step(self, action):
-        action = masked_action(action, self.spec.action_mask)
+        action = masked_action(action, self.spec.action_mask, self.posture, self._prev_raw)
         obs, task_reward, base_terminated, base_truncated, info = self.base.step(action)
         raw = np.asarray(self.base.raw_features(), dtype=np.float64)
         reason = termination_reason(info)

@@ -26,7 +26,7 @@ import numpy as np
 
 from stages.base import StageContext, StageError, StageOutput
 from stages.train.config import OptionsTrainConfig
-from stages.train.option_env import OptionEnv, OptionSpec, active_joints_mask
+from stages.train.option_env import OptionEnv, OptionSpec, active_joints_mask, posture_targets
 from stages.types import SegmentNode
 
 
@@ -239,6 +239,22 @@ def load_demo_arrays(ctx: StageContext, demo: dict[str, Any], base_env: Any) -> 
                       features, demo["demo_id"])
 
 
+def phase_mask(reference: np.ndarray, others: list[np.ndarray], threshold: float, share: float) -> np.ndarray:
+    """The joints an option drives: those the reference commands in its segment, and those at
+    least ``share`` of all demos command in their aligned phase.
+
+    The reference's goal drive barely steers (its heading was straight) while other demos'
+    experts correct their heading there; a chained option that may not steer drifts off the
+    slab's centre line. The share keeps out the commands of a neighbouring phase that one
+    demo's alignment (a few steps off at a boundary) spills in.
+    """
+    mask = active_joints_mask(reference, threshold)
+    if others:
+        votes = mask + sum(active_joints_mask(a, threshold) for a in others if len(a))
+        mask = np.maximum(mask, (votes >= share * (1 + len(others))).astype(np.float64))
+    return mask
+
+
 def demo_pairs(arrays: DemoArrays, lo: int, hi: int, hold: int) -> tuple[np.ndarray, np.ndarray]:
     """Behaviour-cloning pairs of one span, plus ``hold`` copies of (end state, zero command)."""
     obs = np.concatenate([arrays.observations[lo:hi], np.repeat(arrays.observations[hi:hi + 1], hold, 0)])
@@ -274,7 +290,8 @@ class OptionsBackend:
     """Options per leaf, their chain, a learned high level, and flat PPO on the same budget."""
 
     name = "options"
-    version = "3"  # 2: every demo's aligned spans, noise-aware joint masks; 3: latched terminations
+    version = "3"  # 2: every demo's aligned spans, noise-aware joint masks; 3: latched terminations,
+    # joint masks over every demo's phase, idle joints servoed to the demo's pose
 
     def __init__(self, config: OptionsTrainConfig) -> None:
         self.config = config
@@ -300,6 +317,7 @@ class OptionsBackend:
         if cfg.demos == "all":
             others = aligned_demos(ctx, arrays, [(leaf.start, leaf.end) for leaf in leaves], base,
                                    float(ctx.env_config.obstacle.height))
+        base_names, joints = list(base.feature_names), list(ctx.env_config.controlled_joints)
         base.close()
         plans, skipped = [], []
         for k, leaf in enumerate(leaves):
@@ -315,17 +333,23 @@ class OptionsBackend:
             lo, hi = max(0, leaf.start - cfg.bc.context_steps), leaf.end
             # the reference's start state first: evaluations "from the demo" start there
             starts = [arrays.states[leaf.start]] + [o.states[mapped[k][0]] for o, mapped in others]
+            phase_actions = [o.actions[mapped[k][0]:mapped[k][1]] for o, mapped in others]
             spec = OptionSpec(
                 node_id=leaf.id, reward=reward["expression"], termination=reward["termination"],
                 step_limit=int(reward.get("step_limit") or 2 * (leaf.end - leaf.start) + 10),
                 start_states=np.stack(starts), env_config=env_config,
                 position_noise=cfg.start_noise, velocity_noise=cfg.velocity_noise,
                 success_bonus=cfg.success_bonus, failure_penalty=cfg.failure_penalty,
-                action_mask=(active_joints_mask(arrays.actions[lo:hi], cfg.command_threshold)
-                             if cfg.hold_idle_joints else None),
+                action_mask=(phase_mask(arrays.actions[lo:hi], phase_actions, cfg.command_threshold,
+                                        cfg.mask_share) if cfg.hold_idle_joints else None),
                 termination_latched=bool(reward.get("termination_latched", False)),
+                hold_targets=None,
                 meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
             )
+            if spec.action_mask is not None and cfg.idle_joints == "demo_pose":
+                positions = {n[2:]: float(arrays.features[leaf.start, i])
+                             for i, n in enumerate(base_names) if n.startswith("q_")}
+                spec = replace(spec, hold_targets=posture_targets(spec.action_mask, positions, joints))
             pairs = [demo_pairs(arrays, lo, hi, cfg.bc.hold_pairs)]
             pairs += [demo_pairs(o, max(0, mapped[k][0] - cfg.bc.context_steps), mapped[k][1], cfg.bc.hold_pairs)
                       for o, mapped in others]
@@ -421,7 +445,7 @@ class OptionsBackend:
                 starts.extend(_observations_of(env_config, p.spec.chain_states))
             entries.append(OptionEntry(p.node.id, p.policy, p.spec.termination, p.spec.step_limit,
                                        np.asarray(starts, dtype=np.float32), p.spec.action_mask,
-                                       p.spec.termination_latched))
+                                       p.spec.termination_latched, p.spec.hold_targets))
         return entries
 
     def _rollout_job(self, ctx: StageContext, plans: list[OptionPlan], task_start: np.ndarray, seed: int) -> dict:
@@ -430,7 +454,7 @@ class OptionsBackend:
                 "position_noise": self.config.evaluation.start_noise,
                 "velocity_noise": self.config.evaluation.start_noise,
                 "entries": [(p.node.id, p.policy, p.spec.termination, p.spec.step_limit, p.spec.action_mask,
-                             p.spec.termination_latched) for p in plans]}
+                             p.spec.termination_latched, p.spec.hold_targets) for p in plans]}
 
     # ------------------------------------------------------------------ high level and results
     def _finish(self, ctx, demo, tree, arrays, plans, skipped, chain_passes, chain_steps, wall, t0) -> StageOutput:
@@ -581,8 +605,8 @@ def _chain_rollout(job: dict[str, Any]) -> dict[str, Any]:
     """Top-level wrapper: build the entries from tuples, then roll the chain out once."""
     from stages.train.high_level import OptionEntry, collect_chain_states
 
-    entries = [OptionEntry(i, path, term, limit, np.zeros((1, 1), dtype=np.float32), mask, latched)
-               for i, path, term, limit, mask, latched in job["entries"]]
+    entries = [OptionEntry(i, path, term, limit, np.zeros((1, 1), dtype=np.float32), mask, latched, targets)
+               for i, path, term, limit, mask, latched, targets in job["entries"]]
     return collect_chain_states({**job, "entries": entries})
 
 

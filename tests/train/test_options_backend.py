@@ -166,3 +166,67 @@ def test_every_demo_adds_its_aligned_phase_to_each_option(tmp_path: Path) -> Non
         np.testing.assert_array_equal(both.spec.start_states[1], arrays.states[both.node.start])
         np.testing.assert_array_equal(both.bc_observations, np.concatenate([alone.bc_observations] * 2))
         np.testing.assert_array_equal(both.bc_actions, np.concatenate([alone.bc_actions] * 2))
+
+
+def test_a_joint_another_demo_commands_in_a_phase_is_the_options_to_drive(tmp_path: Path) -> None:
+    config = OptionsTrainConfig.model_validate({"ppo_steps": 0})
+    ctx = make_demo_context(tmp_path, config)
+    demos = ctx.results["record"]["data"]["demos"]
+    first = OptionsBackend(config).plan(ctx)[3][0]  # one demo so far: the reference's own mask
+    idle = int(np.flatnonzero(first.spec.action_mask == 0)[0])
+    with np.load(ctx.abs(demos[0]["npz"])) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["actions"] = arrays["actions"].copy()
+    arrays["actions"][first.node.start + 2, idle] = 0.5  # this demo's expert corrects with that joint
+    np.savez(tmp_path / "run" / "record" / "demo_001.npz", **arrays)
+    demos.append({**demos[0], "demo_id": "demo_001", "npz": "run/record/demo_001.npz"})
+    both = OptionsBackend(config).plan(ctx)[3]
+    alone = OptionsBackend(config.model_copy(update={"demos": "reference"})).plan(ctx)[3]
+    assert both[0].spec.action_mask[idle] == 1 and alone[0].spec.action_mask[idle] == 0
+    for b, a in zip(both[1:], alone[1:]):  # the other phases: nothing new commanded
+        np.testing.assert_array_equal(b.spec.action_mask, a.spec.action_mask)
+
+
+def test_idle_joints_servo_to_the_demos_pose_at_the_segment_start(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from stages.train.option_env import IdlePosture
+
+    config, ctx, (_demo, _tree, _arrays, held, _skipped) = plan(tmp_path)
+    assert config.idle_joints == "hold" and all(p.spec.hold_targets is None for p in held)
+    _, _, arrays, plans, _ = OptionsBackend(config.model_copy(update={"idle_joints": "demo_pose"})).plan(ctx)
+    drive = plans[0]
+    targets = drive.spec.hold_targets
+    joints = list(ctx.env_config.controlled_joints)
+    idle = [j for j, m in zip(joints, drive.spec.action_mask) if m == 0 and not j.endswith("wheel")]
+    assert idle and all(np.isnan(t) for t, m in zip(targets, drive.spec.action_mask) if m == 1)
+    boom = joints.index("boom")
+    assert drive.spec.action_mask[boom] == 0  # the drive does not move the arm
+    names = list(OptionEnv(drive.spec).base.feature_names)
+    assert targets[boom] == pytest.approx(arrays.features[drive.node.start, names.index("q_boom")])
+
+    posture = IdlePosture(drive.spec.env_config, targets)
+    raw = arrays.features[drive.node.start].copy()
+    assert np.allclose(posture.apply(np.zeros(len(joints)), raw)[posture.columns], 0.0)  # at the pose: still
+    raw[names.index("q_boom")] += 0.3  # the chain left the boom 0.3 rad up
+    command = posture.apply(np.full(len(joints), 0.7), raw)
+    assert -1.0 <= command[boom] < 0.0  # it comes back down, within the action range
+    assert command[joints.index("front_left_wheel")] == 0.7  # the option's own columns are its own
+
+    # in the option env a boom lifted by an earlier option returns to the demo's angle while it
+    # drives; with plain holding it stays up
+    state = arrays.states[drive.node.start]
+    q = names.index("q_boom")
+    ends = []
+    for hold_targets in (targets, None):
+        env = OptionEnv(replace(drive.spec, hold_targets=hold_targets, position_noise=0.0, velocity_noise=0.0), seed=0)
+        env.reset(seed=0, options={"state": state})
+        for _ in range(3):
+            env.base.step(np.eye(len(joints))[boom])
+        lifted = env.base.raw_features()[q]
+        for _ in range(15):
+            env.step(np.zeros(len(joints)))
+        ends.append((lifted, env.base.raw_features()[q]))
+    (lift_a, end_a), (lift_b, end_b) = ends
+    assert abs(lift_a - targets[boom]) > 0.05 and abs(end_a - targets[boom]) < 0.3 * abs(lift_a - targets[boom])
+    assert abs(end_b - lift_b) < 0.02
