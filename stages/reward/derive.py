@@ -92,7 +92,6 @@ class DerivedReward:
             "tolerances": self.tolerances,
             "changes": self.changes,
             "weak": self.weak,
-            "latched": self.latched,
         }
 
 
@@ -188,7 +187,7 @@ def derive_reward(
                             min(0.5 * abs(delta), TOLERANCE_FLOOR))
         else:
             tolerance = max(config.tolerance * abs(delta), min(0.5 * abs(delta), TOLERANCE_FLOOR))
-        if change >= TERMINATION_SHARE * strongest or (name, change, delta) == travel:
+        if change >= TERMINATION_SHARE * strongest or (travel is not None and name == travel[0]):
             conditions.append(reached_condition(name, target, tolerance, delta)
                               if config.termination_mode == "reached"
                               else f"{distance_to(name, target)} < {number(tolerance)}")

@@ -43,12 +43,10 @@ class Termination:
 
     def __init__(self, text: str, feature_names: Sequence[str], groups: dict[str, list[str]],
                  latched: bool = False) -> None:
-        self.text = text.strip()
         self.latched = latched
         self.expression: CompiledExpression = compile_expression(text, feature_names, groups)
         self.gates = ([compile_expression(g, feature_names, groups) for g in gate_texts(text)]
                       if latched else [self.expression])
-        self.features_used = self.expression.features_used
         self._hit = np.zeros(len(self.gates), dtype=bool)
 
     def holds(self, raw: np.ndarray, prev: np.ndarray | None = None) -> bool:

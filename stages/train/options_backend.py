@@ -449,12 +449,16 @@ class OptionsBackend:
         return entries
 
     def _rollout_job(self, ctx: StageContext, plans: list[OptionPlan], task_start: np.ndarray, seed: int) -> dict:
+        from stages.train.high_level import OptionEntry
+
         env_config = ctx.env_config.model_dump()
+        # a chain rollout never masks by start distance: no start observations to ship
+        entries = [OptionEntry(p.node.id, p.policy, p.spec.termination, p.spec.step_limit,
+                               np.zeros((1, 1), dtype=np.float32), p.spec.action_mask,
+                               p.spec.termination_latched, p.spec.hold_targets) for p in plans]
         return {"seed": seed, "env_config": env_config, "start_states": task_start,
                 "position_noise": self.config.evaluation.start_noise,
-                "velocity_noise": self.config.evaluation.start_noise,
-                "entries": [(p.node.id, p.policy, p.spec.termination, p.spec.step_limit, p.spec.action_mask,
-                             p.spec.termination_latched, p.spec.hold_targets) for p in plans]}
+                "velocity_noise": self.config.evaluation.start_noise, "entries": entries}
 
     # ------------------------------------------------------------------ high level and results
     def _finish(self, ctx, demo, tree, arrays, plans, skipped, chain_passes, chain_steps, wall, t0) -> StageOutput:
@@ -602,12 +606,10 @@ class OptionsBackend:
 
 
 def _chain_rollout(job: dict[str, Any]) -> dict[str, Any]:
-    """Top-level wrapper: build the entries from tuples, then roll the chain out once."""
-    from stages.train.high_level import OptionEntry, collect_chain_states
+    """Top-level wrapper (imports the high level only in the worker): one chain rollout."""
+    from stages.train.high_level import collect_chain_states
 
-    entries = [OptionEntry(i, path, term, limit, np.zeros((1, 1), dtype=np.float32), mask, latched, targets)
-               for i, path, term, limit, mask, latched, targets in job["entries"]]
-    return collect_chain_states({**job, "entries": entries})
+    return collect_chain_states(job)
 
 
 def _link_rates(rollouts: list[dict[str, Any]], ids: list[str]) -> dict[str, dict[str, float]]:
