@@ -36,10 +36,18 @@ class DemoRewardConfig(BaseModel):
     """Rewards for per-step progress toward the segment's end values, from the demo's log."""
 
     model_config = ConfigDict(extra="forbid")
-    backend_version: ClassVar[str] = "3"  # 2: "reached" terminations; 3: latched gates, travel gate
+    backend_version: ClassVar[str] = "4"  # 2: "reached" terminations; 3: latched gates, travel gate;
+    # 4: pose joints beyond max_features
 
     backend: Literal["demo"] = "demo"
     max_features: int = Field(3, ge=1, le=8, description="Most-changing features per segment.")
+    pose_share: float | None = Field(
+        0.4, gt=0, le=1,
+        description="A joint the demonstrator commanded that changes by at least this fraction of "
+        "its demo range in the segment joins the reward and termination beyond max_features: the "
+        "joints are the pose the phase ends in, and one left out drifts along the chain (null: "
+        "max_features only).",
+    )
     min_change: float = Field(
         0.05, gt=0, le=1,
         description="Least change over the segment, as a fraction of the feature's range over "
@@ -84,7 +92,7 @@ class TransformersRewardConfig(BaseModel):
     """A local text LLM writes rewards from the annotations (source report §6.4.4)."""
 
     model_config = ConfigDict(extra="forbid")
-    backend_version: ClassVar[str] = "2"  # 2: the demo fallback's latched terminations
+    backend_version: ClassVar[str] = "3"  # 2: the demo fallback's latched terminations; 3: its pose joints
 
     backend: Literal["transformers"] = "transformers"
     model: str = Field(

@@ -163,6 +163,7 @@ def derive_reward(
     weak = not chosen
     if weak:
         chosen = ranked[:1]
+    chosen += _pose_joints(ranked, chosen, config.pose_share)
     travel = _travel(ranked, config.travel_gate)
     if travel is not None and travel not in chosen:
         chosen.append(travel)
@@ -206,6 +207,21 @@ def derive_reward(
         weak=weak,
         latched=config.termination_mode == "reached",
     )
+
+
+def _pose_joints(ranked: list[tuple[str, float, float]], chosen: list[tuple[str, float, float]],
+                 share: float | None) -> list[tuple[str, float, float]]:
+    """Joints of ``ranked`` not yet ``chosen`` whose normalized change is at least ``share``.
+
+    With three features per segment, the arm's last phase before the cabin turn rewarded the
+    dipper, telescope and shovel but not the boom, which moved as much. Options ended it with
+    the boom 0.15 rad short, so the turn's gate on the shovel's reach could not be met: the
+    cabin turned past its target until the step limit, and the robot fell (chain replays).
+    """
+    if share is None:
+        return []
+    names = {c[0] for c in chosen}
+    return [r for r in ranked if r[0].startswith("q_") and r[0] not in names and r[1] >= share]
 
 
 def _travel(ranked: list[tuple[str, float, float]], gate: float | None) -> tuple[str, float, float] | None:

@@ -183,3 +183,25 @@ def test_a_drive_of_a_metre_or_more_gates_the_termination_whatever_its_share():
     short = frames.copy()
     short[:, idx["base_x"]] = np.linspace(0, 3.2, 41)  # 0.4 m in the segment: below the gate
     assert "base_x" not in derive_reward(short, NAMES, 10, 15, DemoRewardConfig()).termination
+
+
+def test_a_joint_that_moves_a_large_share_joins_the_pose_beyond_max_features():
+    frames = np.zeros((41, len(NAMES)))
+    idx = {n: i for i, n in enumerate(NAMES)}
+    ramp = np.r_[np.zeros(10), np.linspace(0, 1, 11), np.ones(20)]
+    # the dipper, telescope and shovel cross their whole demo range; the boom half of it
+    for joint in ("q_dipper", "q_telescope", "q_shovel"):
+        frames[:, idx[joint]] = 1.5 * ramp
+    frames[:, idx["q_boom"]] = np.r_[np.zeros(10), np.linspace(0, 0.75, 11), 0.75 * np.ones(10),
+                                     np.linspace(0.75, 1.5, 10)]  # later phases use the rest
+    capped = derive_reward(frames, NAMES, 10, 20, DemoRewardConfig(pose_share=None))
+    posed = derive_reward(frames, NAMES, 10, 20, DemoRewardConfig())
+    assert "q_boom" not in capped.features and "q_boom" not in capped.termination
+    assert posed.features[-1] == "q_boom" and "q_boom >" in posed.termination
+    # the arm posed with the boom left short is not the phase's end
+    done = compile_expression(posed.termination)
+    boom_short = frames[20].copy()
+    boom_short[idx["q_boom"]] = 0.5
+    assert done(boom_short) == 0 and done(frames[20]) == 1
+    # below the share the cap holds
+    assert "q_boom" not in derive_reward(frames, NAMES, 10, 20, DemoRewardConfig(pose_share=0.6)).features
