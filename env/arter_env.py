@@ -209,11 +209,15 @@ class ArterEnv(gym.Env):
         return {n: (float(a), float(b)) for n, a, b in zip(self.feature_names, self._bounds_lo,
                                                             self._bounds_hi)}
 
-    def surface_height(self, x: float, y: float) -> float:
-        """Height of the support under (x, y): box top, slab top (0) or the floor below."""
+    def surface_height(self, x: float, y: float, reach: float = 0.0) -> float:
+        """Height of the support under (x, y): box top, slab top (0) or the floor below.
+
+        ``reach``: half the width of what stands there (a tyre), which still rests on the
+        slab while its centre is up to that far past the edge.
+        """
         ob = self.config.obstacle
         x0, x1, half_w = self._slab
-        if abs(y) > half_w or not x0 <= x <= x1:
+        if abs(y) > half_w + reach or not x0 <= x <= x1:
             return -FLOOR_DEPTH
         if ob.x <= x <= ob.x + ob.depth:
             return ob.height
@@ -228,7 +232,9 @@ class ArterEnv(gym.Env):
             axis_z = d.xmat[body][7]  # z component of the wheel's spin axis (body y)
             lowest = centre[2] - WHEEL_RADIUS * math.sqrt(max(0.0, 1 - axis_z**2)) \
                 - WHEEL_HALF_WIDTH * abs(axis_z)
-            out[i] = lowest - self.surface_height(centre[0], centre[1])
+            # a hub just past the slab's edge is still on the slab: 3 m readings (the floor)
+            # from a wheel near the edge were out-of-distribution inputs to the options
+            out[i] = lowest - self.surface_height(centre[0], centre[1], WHEEL_HALF_WIDTH)
         return out
 
     def tilt(self) -> float:

@@ -84,7 +84,7 @@ class PolicyRecordBackend:
     """N demonstrations of a saved SB3 policy."""
 
     name = "policy"
-    version = "1"
+    version = "2"  # 2: wheel clearances count a tyre on the slab edge (logged features change)
 
     def __init__(self, config: PolicyRecordConfig) -> None:
         self.config = config

@@ -82,7 +82,7 @@ class ScriptedRecordBackend:
     """N demonstrations of the scripted stepping expert."""
 
     name = "scripted"
-    version = "1"
+    version = "2"  # 2: wheel clearances count a tyre on the slab edge (logged features change)
 
     def __init__(self, config: ScriptedRecordConfig) -> None:
         self.config = config

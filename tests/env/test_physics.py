@@ -223,3 +223,20 @@ def test_goal_counts_after_standing_there_for_goal_hold_s():
     for _ in range(3):
         _, _, terminated, _, info = moving.step(a)
         assert not terminated  # too fast to count as standing at the goal
+
+
+def test_a_wheel_whose_hub_is_just_past_the_slab_edge_still_stands_on_the_slab(env):
+    env.reset(seed=0)
+    import mujoco
+
+    half_w = env.config.slab_width / 2
+    hubs = {n: env.data.xpos[b][1] for n, b in zip(WHEEL_JOINTS, env.wheel_body_ids)}
+    left = max(hubs.values())
+    # slide the robot sideways until the left hubs are 0.1 m past the edge (the tyres, 0.5 m
+    # wide, still rest on the slab)
+    env.data.qpos[1] += half_w + 0.1 - left
+    mujoco.mj_forward(env.model, env.data)
+    clearance = env.wheel_clearances()
+    assert np.all(np.abs(clearance) < 0.05), clearance  # not the floor 3 m below
+    assert env.surface_height(5.0, half_w + 0.1) < -1.0  # a point there is off the slab
+    assert env.surface_height(5.0, half_w + 0.1, reach=0.25) == 0.0
