@@ -27,7 +27,8 @@ def test_local_server_starts_on_loopback_and_stops(monkeypatch, tmp_path: Path) 
         assert server.started and server.api_url is not None
         assert server.api_url.startswith("http://127.0.0.1:")
         assert os.environ["PREFECT_API_URL"] == server.api_url
-        assert api_healthy(server.api_url)
+        # a generous timeout: on a loaded 2-core machine the health reply took over 2 s
+        assert api_healthy(server.api_url, timeout=15.0)
         process = server._process
     assert "PREFECT_API_URL" not in os.environ
     assert process is not None and process.poll() is not None
