@@ -334,22 +334,22 @@ class OptionsBackend:
             # the reference's start state first: evaluations "from the demo" start there
             starts = [arrays.states[leaf.start]] + [o.states[mapped[k][0]] for o, mapped in others]
             phase_actions = [o.actions[mapped[k][0]:mapped[k][1]] for o, mapped in others]
+            mask = (phase_mask(arrays.actions[lo:hi], phase_actions, cfg.command_threshold, cfg.mask_share)
+                    if cfg.hold_idle_joints else None)
+            hold_targets = None
+            if mask is not None and cfg.idle_joints == "demo_pose":
+                positions = {n[2:]: float(arrays.features[leaf.start, i])
+                             for i, n in enumerate(base_names) if n.startswith("q_")}
+                hold_targets = posture_targets(mask, positions, joints)
             spec = OptionSpec(
                 node_id=leaf.id, reward=reward["expression"], termination=reward["termination"],
                 step_limit=int(reward.get("step_limit") or 2 * (leaf.end - leaf.start) + 10),
                 start_states=np.stack(starts), env_config=env_config,
                 position_noise=cfg.start_noise, velocity_noise=cfg.velocity_noise,
                 success_bonus=cfg.success_bonus, failure_penalty=cfg.failure_penalty,
-                action_mask=(phase_mask(arrays.actions[lo:hi], phase_actions, cfg.command_threshold,
-                                        cfg.mask_share) if cfg.hold_idle_joints else None),
-                termination_latched=bool(reward.get("termination_latched", False)),
-                hold_targets=None,
-                meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
+                action_mask=mask, termination_latched=bool(reward.get("termination_latched", False)),
+                hold_targets=hold_targets, meta={"start": leaf.start, "end": leaf.end, "label": leaf.label},
             )
-            if spec.action_mask is not None and cfg.idle_joints == "demo_pose":
-                positions = {n[2:]: float(arrays.features[leaf.start, i])
-                             for i, n in enumerate(base_names) if n.startswith("q_")}
-                spec = replace(spec, hold_targets=posture_targets(spec.action_mask, positions, joints))
             pairs = [demo_pairs(arrays, lo, hi, cfg.bc.hold_pairs)]
             pairs += [demo_pairs(o, max(0, mapped[k][0] - cfg.bc.context_steps), mapped[k][1], cfg.bc.hold_pairs)
                       for o, mapped in others]
@@ -434,8 +434,6 @@ class OptionsBackend:
         return self._finish(ctx, demo, tree, arrays, plans, skipped, chain_passes, chain_steps, wall, t0)
 
     def _entries(self, plans: list[OptionPlan], arrays: DemoArrays, env_config: dict) -> list[Any]:
-        from stages.train.high_level import OptionEntry
-
         entries = []
         for p in plans:
             starts = [arrays.observations[p.node.start]]
@@ -443,19 +441,13 @@ class OptionsBackend:
                 starts.extend(_observations_of(env_config, p.spec.start_states[1:]))
             if p.spec.chain_states is not None:
                 starts.extend(_observations_of(env_config, p.spec.chain_states))
-            entries.append(OptionEntry(p.node.id, p.policy, p.spec.termination, p.spec.step_limit,
-                                       np.asarray(starts, dtype=np.float32), p.spec.action_mask,
-                                       p.spec.termination_latched, p.spec.hold_targets))
+            entries.append(_option_entry(p, np.asarray(starts, dtype=np.float32)))
         return entries
 
     def _rollout_job(self, ctx: StageContext, plans: list[OptionPlan], task_start: np.ndarray, seed: int) -> dict:
-        from stages.train.high_level import OptionEntry
-
         env_config = ctx.env_config.model_dump()
         # a chain rollout never masks by start distance: no start observations to ship
-        entries = [OptionEntry(p.node.id, p.policy, p.spec.termination, p.spec.step_limit,
-                               np.zeros((1, 1), dtype=np.float32), p.spec.action_mask,
-                               p.spec.termination_latched, p.spec.hold_targets) for p in plans]
+        entries = [_option_entry(p, np.zeros((1, 1), dtype=np.float32)) for p in plans]
         return {"seed": seed, "env_config": env_config, "start_states": task_start,
                 "position_noise": self.config.evaluation.start_noise,
                 "velocity_noise": self.config.evaluation.start_noise, "entries": entries}
@@ -603,6 +595,15 @@ class OptionsBackend:
         }}
         return StageOutput(data={"demo_id": demo["demo_id"], "options": [p.node.id for p in plans]},
                            metrics=metrics, artifacts=artifacts, node_updates=node_updates)
+
+
+def _option_entry(plan: OptionPlan, start_observations: np.ndarray) -> Any:
+    """The high level's view of a trained option (policy, termination, joints it drives)."""
+    from stages.train.high_level import OptionEntry
+
+    spec = plan.spec
+    return OptionEntry(plan.node.id, plan.policy, spec.termination, spec.step_limit, start_observations,
+                       spec.action_mask, spec.termination_latched, spec.hold_targets)
 
 
 def _chain_rollout(job: dict[str, Any]) -> dict[str, Any]:
