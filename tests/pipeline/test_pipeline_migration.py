@@ -237,5 +237,10 @@ def test_the_shipped_manifests_use_the_default_physics() -> None:
     for path in shipped:
         name = path.name
         env = load_manifest(path).manifest.env
+        if name == "reference_physics.json":
+            # the comparison's other side: the earlier physics, on purpose
+            assert env.physics_dt == 0.005, name
+            assert env.physics.contact_pruning is False, name
+            continue
         assert env.physics_dt == EnvConfig().physics_dt == 0.01, name
         assert env.physics == EnvConfig().physics, name
