@@ -194,11 +194,25 @@ def report(
         Path | None,
         typer.Option("--output", "-o", help="Report folder; default: <run_dir>/report."),
     ] = None,
+    sweep: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--sweep",
+            help="A sweep folder or finished manifest to compare in the page (repeatable).",
+        ),
+    ] = None,
+    metric: Annotated[
+        list[str] | None,
+        typer.Option("--metric", help="What the sweep section compares (as arter compare's)."),
+    ] = None,
 ) -> None:
     """Write the run as a static HTML page (index.html) that links the run's own files."""
     from pipeline.report.build import build_report
+    from pipeline.report.comparison import DEFAULT_METRICS
 
-    built = build_report(manifest, output)
+    if metric and not sweep:
+        raise StageError("--metric names what the --sweep section compares: give a --sweep")
+    built = build_report(manifest, output, sweeps=sweep or (), metrics=metric or DEFAULT_METRICS)
     typer.echo(
         f"{built.index} ({built.folder_bytes / 1e6:.1f} MB; it links {built.linked} files of "
         f"the run, {built.linked_bytes / 1e6:.1f} MB)"

@@ -9,10 +9,12 @@ path. The report folder holds ``index.html`` and the figures the report draws it
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipeline.report.comparison import DEFAULT_METRICS, sweep_comparison
 from pipeline.report.view import Comparison, ReportView, report_view
 from pipeline.store import load_manifest, write_atomic
 
@@ -89,13 +91,18 @@ def build_report(
     manifest_path: str | Path,
     out_dir: str | Path | None = None,
     comparison: Comparison | None = None,
+    sweeps: Sequence[Path] = (),
+    metrics: Sequence[str] = DEFAULT_METRICS,
 ) -> ReportFiles:
     """Write the report of the run in ``manifest_path`` to ``out_dir`` (default: the run
-    folder's ``report/``); a missing manifest is a ManifestError, missing results are notes."""
+    folder's ``report/``); a missing manifest is a ManifestError, missing results are notes.
+    ``sweeps`` (sweep folders or manifests) become the comparison section, over ``metrics``."""
     loaded = load_manifest(manifest_path)
     folder = Path(out_dir) if out_dir is not None else loaded.run_dir / DEFAULT_FOLDER
     folder.mkdir(parents=True, exist_ok=True)
     folder = folder.resolve()
+    if sweeps:
+        comparison = sweep_comparison(sweeps, folder, metrics)
     view = report_view(loaded, folder, comparison)
     index = folder / "index.html"
     write_atomic(index, render(view))

@@ -114,6 +114,29 @@ def test_comparison_rows_render_in_their_section(tmp_path: Path) -> None:
     assert "no sweep given" in plain[plain.index('id="comparison"') :]
 
 
+def _seed_runs(folder: Path, rates: list[float], protocol: str | None = None) -> list[Path]:
+    """Finished manifests of one configuration, one train rate per seed."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for seed, rate in enumerate(rates):
+        done = {"status": "ok", "metrics": {"rate": rate}}
+        extra = {"protocol": protocol} if protocol else {}
+        data = manifest_dict(name=f"swept-seed{seed}", seed=seed, results={"train": done}, **extra)
+        paths.append(write_manifest_file(folder, data, f"swept-seed{seed}.json"))
+    return paths
+
+
+def test_a_sweep_given_to_the_report_fills_its_comparison_with_a_plot(tmp_path: Path) -> None:
+    runs = _seed_runs(tmp_path / "sweep", [0.2, 0.4, 0.6])
+    report = build_report(runs[0], tmp_path / "page", sweeps=runs, metrics=["train:rate"])
+    html = report.index.read_text()
+    section = html[html.index('id="comparison"') :]
+    assert "train:rate" in section and "no sweep given" not in section
+    assert "3 source(s)" in section and "stepping-v1" in section
+    assert 'src="figures/comparison.png"' in section
+    assert (tmp_path / "page" / "figures" / "comparison.png").stat().st_size > 1000
+
+
 def _arter(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "pipeline", *args],
@@ -196,3 +219,17 @@ def test_task_success_reads_per_controller_dicts_and_single_numbers(tmp_path: Pa
     metrics["chain_links"] = "not a table"
     path.write_text(json.dumps(raw))
     assert tables.chain_links(load_manifest(path).manifest) is None  # another shape: no table
+
+
+def test_cli_compares_a_sweep_in_the_report_and_refuses_a_metric_without_one(
+    tmp_path: Path,
+) -> None:
+    runs = _seed_runs(tmp_path / "sweep", [0.5, 1.0])
+    page = tmp_path / "page"
+    out = _arter("report", str(runs[0]), "-o", str(page), "--sweep", str(runs[0]),
+                 "--sweep", str(runs[1]), "--metric", "train:rate")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "train:rate" in (page / "index.html").read_text()
+    alone = _arter("report", str(runs[0]), "-o", str(page), "--metric", "train:rate")
+    assert alone.returncode == 2 and len(alone.stderr.strip().splitlines()) == 1
+    assert "--sweep" in alone.stderr
