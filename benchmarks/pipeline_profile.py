@@ -32,8 +32,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+# the current schema: a manifest of an older one would migrate to the reference physics
 MANIFEST: dict[str, Any] = {
-    "schema_version": 2,
+    "schema_version": 3,
     "name": "profile",
     "seed": 0,
     "run_dir": "run",
