@@ -164,9 +164,16 @@ def parallel_profile(path: Path) -> dict[str, Any]:
     calls: list[tuple[float, float]] = []
     original = flows.RunnerMap.__call__
 
-    def timed_map(self: Any, fn: Callable[[Any], Any], items: Any) -> list[Any]:
+    def timed_map(
+        self: Any, fn: Callable[[Any], Any], items: Any, /, on_result: Any = None
+    ) -> list[Any]:
+        # the caller's progress callback sees its own results, not the timed tuples
+        def unwrap(index: int, timed: tuple[Any, float, float, int]) -> None:
+            if on_result is not None:
+                on_result(index, timed[0])
+
         began = time.time()
-        out = original(self, TimedJob(fn), items)
+        out = original(self, TimedJob(fn), items, on_result=unwrap)
         calls.append((began, time.time()))
         spans.extend((start, end) for _, start, end, _ in out)
         return [result for result, *_ in out]
