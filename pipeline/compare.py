@@ -254,28 +254,44 @@ def format_table(table: ComparisonTable) -> list[str]:
     return lines
 
 
+#: Panels per row of the comparison plot: more metrics wrap onto further rows.
+PLOT_COLUMNS = 3
+
+
 def plot_comparison(table: ComparisonTable, path: Path) -> Path:
-    """One panel per metric: each configuration's mean with its interval and its seeds."""
+    """One panel per metric (at most PLOT_COLUMNS a row, configurations named once per row):
+    each configuration's mean with its interval, and its seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     metrics = table.metrics
+    labels = list(dict.fromkeys(r.configuration for r in table.rows))
+    columns = min(PLOT_COLUMNS, len(metrics))
+    lines = -(-len(metrics) // columns)
     figure, axes = plt.subplots(
-        1, len(metrics), figsize=(5 * len(metrics), 1.2 + 0.6 * len(table.rows)), squeeze=False
+        lines,
+        columns,
+        figsize=(1.5 + 4 * columns, lines * (1.0 + 0.45 * len(labels))),
+        squeeze=False,
+        sharey=True,
     )
-    for axis, metric in zip(axes[0], metrics, strict=True):
-        rows = [r for r in table.rows if r.metric == metric]
-        for y, row in enumerate(rows):
+    for index, axis in enumerate(axes.flat):
+        if index >= len(metrics):
+            axis.set_visible(False)
+            continue
+        metric = metrics[index]
+        for row in (r for r in table.rows if r.metric == metric):
+            y = labels.index(row.configuration)
             axis.scatter(list(row.values.values()), [y] * row.n, color="0.6", s=14, zorder=2)
             if row.mean is not None:
                 low = row.mean - (row.ci_low if row.ci_low is not None else row.mean)
                 high = (row.ci_high if row.ci_high is not None else row.mean) - row.mean
                 axis.errorbar(row.mean, y, xerr=[[low], [high]], fmt="o", color="C0", capsize=4)
-        axis.set_yticks(range(len(rows)), [r.configuration for r in rows])
-        axis.set_ylim(-0.6, len(rows) - 0.4)
-        axis.set_xlabel(metric)
+        axis.set_yticks(range(len(labels)), labels)
+        axis.set_ylim(-0.6, len(labels) - 0.4)
+        axis.set_title(metric, fontsize=9)
         axis.grid(axis="x", alpha=0.3)
     figure.suptitle(f"mean and 95 % bootstrap interval over seeds ({table.protocol or '-'})")
     figure.tight_layout()
