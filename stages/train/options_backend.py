@@ -108,4 +108,6 @@ class OptionsBackend:
         resume = ResumeState(run)
         train_first_pass(run, resume)
         run_chain_passes(run, resume)
-        return options_output(run, evaluate_options(run))
+        output = options_output(run, evaluate_options(run))
+        resume.clear()
+        return output

@@ -51,6 +51,12 @@ class ResumeState:
         self.folder.mkdir(parents=True, exist_ok=True)
         marker.write_text(signature)
 
+    def clear(self) -> None:
+        """Forget the progress once the training has finished: a later run of the stage
+        (forced, or with the same settings after its results were deleted) trains anew
+        instead of taking every job from the finished run's files."""
+        shutil.rmtree(self.folder, ignore_errors=True)
+
     # --------------------------------------------------------------- per option, per pass
     def result_file(self, node_id: str, tag: str) -> Path:
         return self.folder / tag / f"{node_id}.json"

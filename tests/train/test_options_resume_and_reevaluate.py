@@ -86,6 +86,11 @@ def test_an_interrupted_run_resumes_after_its_last_finished_work(tmp_path: Path)
     assert set(resumed.data.episode_seeds) >= set(
         OptionsBackend(config).seeds(ctx).task_evaluation()
     )
+    # a finished training leaves no progress behind: running it again trains anew
+    assert not progress.exists()
+    messages.clear()
+    OptionsBackend(config).run(ctx)
+    assert not any("resumed" in m for m in messages)
 
 
 @pytest.mark.slow
