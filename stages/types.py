@@ -198,9 +198,27 @@ class RewardSource(Payload):
     )
 
 
+class TermReturns(Payload):
+    """One additive term of a candidate reward: its return on the demo and the baselines
+    (what the reflection prompt reports back, as Eureka reports per-component statistics)."""
+
+    expression: str
+    demo: float | None = None
+    hold: float | None = None
+    random: float | None = Field(None, description="Mean over the random-action rollouts.")
+
+
 class RewardCandidate(Payload):
     """One LLM answer: its extracted expression and how it fared."""
 
+    round: int = Field(0, ge=0, description="Reflection round that sampled it (0: the first).")
+    mode: str | None = Field(
+        None, description='"constrained" (a filled reward template) or "free" (free text).'
+    )
+    cut: bool = Field(
+        False, description="Generation hit max_new_tokens before the answer ended."
+    )
+    tokens: int | None = Field(None, ge=0, description="New tokens the model generated.")
     answer: str | None = None
     expression: str | None = None
     extraction_error: str | None = None
@@ -210,6 +228,9 @@ class RewardCandidate(Payload):
     validation: RewardValidation | None = None
     passed: bool = False
     advantage: float | None = Field(None, description="Demo return's lead over the baselines.")
+    terms: list[TermReturns] = Field(
+        default_factory=list, description="Per additive term: returns on demo and baselines."
+    )
 
 
 class NodeReward(Payload):
@@ -229,6 +250,12 @@ class NodeReward(Payload):
     derived: DemoDerivation
     candidates: list[RewardCandidate] = Field(default_factory=list)
     chosen: int | None = Field(None, ge=0, description="Index of the chosen candidate.")
+    rounds: int | None = Field(
+        None, ge=0, description="LLM rounds run for this leaf (reflection on validation)."
+    )
+    llm_seconds: float | None = Field(
+        None, ge=0, description="Wall time of the leaf's generation and candidate checks."
+    )
 
 
 # --------------------------------------------------------------------------- train

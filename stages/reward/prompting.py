@@ -141,18 +141,54 @@ def observed_changes(
     return "In the demonstration of this task, " + "; ".join(parts) + "."
 
 
-def build_prompt(
-    template: str, leaf: LeafTask, robot_description: str, glossary_text: str, control_dt: float
+def feature_statistics(
+    frames, names: Sequence[str], start: int, end: int, commands=None, top: int = 8
 ) -> str:
+    """Start, end, min and max over the segment of the ``top`` features that changed most
+    (relative to their range over the demo), one line each: statistics of the log, not the
+    demo backend's derived reward, targets or termination."""
+    from stages.reward.derive import rank_changes, segment_frames
+
+    ranked = rank_changes(frames, names, start, end, commands)[:top]
+    if not ranked:
+        return "- no position or angle changed much during this part"
+    seg = segment_frames(frames, start, end)
+    index = {n: i for i, n in enumerate(names)}
+    lines = []
+    for name, _, _ in ranked:
+        column = seg[:, index[name]]
+        lines.append(
+            f"- {name}: start {column[0]:.3g}, end {column[-1]:.3g}, "
+            f"min {column.min():.3g}, max {column.max():.3g}"
+        )
+    return "\n".join(lines)
+
+
+def build_prompt(
+    template: str,
+    leaf: LeafTask,
+    robot_description: str,
+    glossary_text: str,
+    control_dt: float,
+    extra: dict[str, str] | None = None,
+) -> str:
+    """The template with the node's texts filled in; ``extra`` adds placeholders
+    (``statistics``, ``feedback``, ``max_terms``) a template may or may not use."""
     values = {
         "robot_description": robot_description,
         "glossary": glossary_text,
         "annotation": describe_task(leaf, control_dt),
         "context": context_lines(leaf),
         "observed": leaf.observed or "",
+        "statistics": "",
+        "feedback": "",
+        **(extra or {}),
     }
     try:
-        return template.format(**values).replace("\n\n\n", "\n\n")
+        text = template.format(**values)
+        while "\n\n\n" in text:
+            text = text.replace("\n\n\n", "\n\n")
+        return text
     except (KeyError, IndexError, ValueError) as error:
         from stages.base import StageError
 
