@@ -215,9 +215,7 @@ class RewardCandidate(Payload):
     mode: str | None = Field(
         None, description='"constrained" (a filled reward template) or "free" (free text).'
     )
-    cut: bool = Field(
-        False, description="Generation hit max_new_tokens before the answer ended."
-    )
+    cut: bool = Field(False, description="Generation hit max_new_tokens before the answer ended.")
     tokens: int | None = Field(None, ge=0, description="New tokens the model generated.")
     answer: str | None = None
     expression: str | None = None

@@ -112,17 +112,27 @@ class TemplateLogitsProcessor:
         self.prompt_length = prompt_length
         self.eos = eos_token_id
         self.cache: dict[GrammarState, list[int]] = {}
+        self.states: dict[tuple[int, ...], GrammarState | None] = {}
 
     def state_of(self, generated: Sequence[int]) -> GrammarState | None:
-        """The grammar state after ``generated`` (None once it ended or left the language)."""
-        state: GrammarState | None = self.grammar.start()
-        for token_id in generated:
+        """The grammar state after ``generated`` (None once it ended or left the language);
+        each step extends the state of the answer's previous step, kept in ``states``."""
+        key = tuple(generated)
+        if key in self.states:
+            return self.states[key]
+        if not key:
+            state: GrammarState | None = self.grammar.start()
+        else:
+            state = self.state_of(key[:-1])
+            token_id = key[-1]
             if token_id == self.eos or state is None:
-                return None
-            for char in self.trie.texts[token_id]:
-                state = self.grammar.advance(state, char)
-                if state is None:
-                    return None
+                state = None
+            else:
+                for char in self.trie.texts[token_id]:
+                    state = self.grammar.advance(state, char)
+                    if state is None:
+                        break
+        self.states[key] = state
         return state
 
     def allowed(self, generated: Sequence[int]) -> list[int]:

@@ -109,7 +109,7 @@ class LeafRewardWriter:
             parsed = parse_template(answer.text, self.grammar())
             if answer.cut or not parsed.complete or not parsed.terms:
                 why = cut_error if answer.cut else "the answer is not a complete reward template"
-                return RewardCandidate(**common, cut=True, extraction_error=why)
+                return RewardCandidate(**common, extraction_error=why)
             return RewardCandidate(**common, expression=template_expression(parsed.terms))
         expression, error = pick_expression(answer.text, self.names, self.groups)
         if answer.cut:

@@ -23,6 +23,7 @@ terms and one expression text of the safe language. That text is still compiled 
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -131,13 +132,13 @@ class TemplateGrammar:
                 if text == f"{END}\n":
                     return GrammarState(state.terms, None, 0, "", final=True)
                 return GrammarState(state.terms, text.strip(), 0, "")
-            return state_if(any(o.startswith(text) for o in options), state, text)
+            return state_if(text in _prefixes(options), state, text)
         program = self.programs[state.verb]
         slot = program[state.slot]
         if isinstance(slot, Choice):
             if text in slot.options:
                 return self._next_slot(state, program)
-            return state_if(any(o.startswith(text) for o in slot.options), state, text)
+            return state_if(text in _prefixes(slot.options), state, text)
         if char == slot.terminator:
             if not _number_complete(slot, state.buffer):
                 return None
@@ -158,6 +159,12 @@ class TemplateGrammar:
             if state is None:
                 return None
         return state
+
+
+@functools.lru_cache(maxsize=64)
+def _prefixes(options: tuple[str, ...]) -> frozenset[str]:
+    """Every proper or full prefix of the options (a set look-up per character)."""
+    return frozenset(o[:i] for o in options for i in range(1, len(o) + 1))
 
 
 def state_if(ok: bool, state: GrammarState, text: str) -> GrammarState | None:
