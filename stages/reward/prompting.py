@@ -157,9 +157,10 @@ def feature_statistics(
     lines = []
     for name, _, _ in ranked:
         column = seg[:, index[name]]
+        went = "increased" if column[-1] > column[0] else "decreased"
         lines.append(
-            f"- {name}: start {column[0]:.3g}, end {column[-1]:.3g}, "
-            f"min {column.min():.3g}, max {column.max():.3g}"
+            f"- {name} {went} from {column[0]:.3g} to {column[-1]:.3g} "
+            f"(min {column.min():.3g}, max {column.max():.3g})"
         )
     return "\n".join(lines)
 

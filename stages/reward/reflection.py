@@ -50,9 +50,21 @@ def _term_lines(candidate: RewardCandidate, shown: list[str]) -> list[str]:
     names = shown if len(shown) == len(terms) else [t.expression for t in terms]
     return [
         f"  - {name}: demonstration {_number(t.demo)}, holding still {_number(t.hold)}, "
-        f"random actions {_number(t.random)}"
+        f"random actions {_number(t.random)}{_verdict(t)}"
         for name, t in zip(names, terms, strict=True)
     ]
+
+
+def _verdict(term: TermReturns) -> str:
+    """A few words on what a term's returns say (empty when nothing stands out)."""
+    if term.demo is None:
+        return " (not finite on the demonstration)"
+    baselines = [b for b in (term.hold, term.random) if b is not None]
+    if term.demo < 0 and (not baselines or term.demo < max(baselines)):
+        return " (the demonstration loses reward on it: wrong direction?)"
+    if baselines and term.demo <= max(baselines):
+        return " (earns no more on the demonstration than without it)"
+    return ""
 
 
 def _score(candidate: RewardCandidate) -> float:
@@ -64,7 +76,10 @@ def _score(candidate: RewardCandidate) -> float:
 def feedback_text(candidates: Sequence[RewardCandidate], round_index: int, best: int) -> str:
     """The feedback section of the next prompt from round ``round_index``'s candidates: the
     ``best`` most promising ones (largest lead of the demo's return over the baselines)."""
-    chosen = sorted(candidates, key=_score, reverse=True)[:best]
+    unique: dict[str, RewardCandidate] = {}
+    for candidate in sorted(candidates, key=_score, reverse=True):
+        unique.setdefault(candidate.expression or candidate.answer or "", candidate)
+    chosen = list(unique.values())[:best]
     if not chosen:
         return ""
     lines = [f"Earlier rewards for this task (round {round_index + 1}) did not pass the check:"]

@@ -241,7 +241,7 @@ def test_prompts_never_carry_the_demo_backends_derivation(tmp_path, fake_env, re
             for secret in secrets:
                 assert secret not in prompt, secret
     # ...while the statistics of the segment are there
-    assert "- base_x: start 0, end 1.99" in prompts[0]
+    assert "- base_x increased from 0 to 1.99 (min 0, max 1.99)" in prompts[0]
 
 
 # -- config and stored payloads -------------------------------------------------------------
