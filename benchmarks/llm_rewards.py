@@ -68,7 +68,7 @@ def compare(llm_path: Path, demo_path: Path | None) -> dict[str, Any]:
             continue
         row: dict[str, Any] = {
             "node": leaf.id,
-            "llm_reward": not reward.fallback,
+            "llm_reward": not reward.fallback and reward.source.backend != "demo",
             "rounds": reward.rounds,
             "seconds": reward.llm_seconds,
             "llm_success": _success(leaf),

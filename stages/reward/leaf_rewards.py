@@ -1,9 +1,12 @@
-"""The per-demo worker of both reward backends: derive, validate, choose, record.
+"""Judging leaf rewards against the demonstration, and the per-demo worker of both backends.
 
-For each leaf of one demo: the demo-grounded reward (:mod:`stages.reward.derive`) gives the
-termination, the step limit and the fallback reward; the baseline rollouts are made once;
-every LLM candidate (if any) is compiled and validated against the same baselines; the best
-passing candidate wins, else the demo reward is used and the node says so.
+For each leaf: the demo-grounded reward (:mod:`stages.reward.derive`) gives the termination,
+the step limit and the fallback reward; the baseline rollouts are made once
+(:class:`LeafJudge`); every LLM candidate (if any) is compiled and validated against the same
+baselines, with each additive term's returns recorded for reflection; the best passing
+candidate wins, else the demo reward is used and the node says so. :func:`reward_demo` does
+this for one demo's leaves in a ``ctx.map`` worker; the LLM backend's rounds use
+:class:`LeafJudge` directly (:mod:`stages.reward.llm_rounds`).
 """
 
 from __future__ import annotations
