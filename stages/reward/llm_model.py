@@ -131,26 +131,51 @@ class TextGenerator:
             )
         return ids[:, -room:].to(self.device)  # keep the end: the task and the answer cue
 
+    def _prompt_cache(self, ids: Any, k: int) -> Any:
+        """The model's key/value cache of the prompt (all but its last token), computed once
+        and repeated for the ``k`` answers: ``generate`` would otherwise run the prompt k
+        times, which is most of the time per round on a CPU."""
+        import warnings
+
+        import torch
+        from transformers import DynamicCache
+
+        try:
+            cache = DynamicCache(config=self.model.config)
+        except TypeError:  # transformers 4.x
+            cache = DynamicCache()
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*past_key_values.*", category=FutureWarning)
+            self.model(ids[:, :-1], past_key_values=cache, use_cache=True)
+        cache.batch_repeat_interleave(k)
+        return cache
+
     def _generate(
         self, ids: Any, k: int, seed: int, settings: SamplingSettings, processors: list[Any]
     ) -> list[tuple[list[int], bool]]:
         """Per answer: its new token ids (up to the end token) and whether it ended."""
+        import warnings
+
         import torch
         from transformers import LogitsProcessorList
 
         pad = self.tokenizer.pad_token_id
         if pad is None:
             pad = self.eos if self.eos is not None else 0
+        batch = ids.repeat(k, 1)
+        cache = self._prompt_cache(ids, k) if ids.shape[1] > 1 else None
         torch.manual_seed(seed)
-        with torch.no_grad():
+        with torch.no_grad(), warnings.catch_warnings():
+            # transformers 5 renames generate's past_key_values to cache; 4.x knows only it
+            warnings.filterwarnings("ignore", message=".*past_key_values.*", category=FutureWarning)
             out = self.model.generate(
-                ids,
-                attention_mask=torch.ones_like(ids),
+                batch,
+                attention_mask=torch.ones_like(batch),
+                past_key_values=cache,
                 do_sample=True,
                 temperature=settings.temperature,
                 top_p=settings.top_p,
                 max_new_tokens=settings.max_new_tokens,
-                num_return_sequences=k,
                 pad_token_id=pad,
                 eos_token_id=self.eos,
                 logits_processor=LogitsProcessorList(processors),

@@ -88,6 +88,16 @@ def test_random_model_under_the_mask_always_writes_compiling_templates(tiny_mode
     assert not any(parse_template(a.text, grammar).complete for a in free)
 
 
+def test_prompt_cache_changes_no_answer(tiny_model, monkeypatch):
+    generator = TextGenerator(tiny_model, threads=1)
+    grammar = TemplateGrammar(NAMES, max_terms=3)
+    settings = SamplingSettings(max_new_tokens=400, temperature=1.0, top_p=1.0)
+    prompt = "reward terms for the drive: " * 20
+    cached = generator.fill_template(prompt, 3, 7, settings, grammar)
+    monkeypatch.setattr(generator, "_prompt_cache", lambda ids, k: None)
+    assert generator.fill_template(prompt, 3, 7, settings, grammar) == cached
+
+
 def test_token_limit_cuts_the_answer_and_the_candidate_fails(tmp_path, fake_env, tiny_model):
     config = TransformersRewardConfig(
         model=str(tiny_model), rounds=2, candidates=2, max_new_tokens=8, threads=1
@@ -108,26 +118,31 @@ def test_token_limit_cuts_the_answer_and_the_candidate_fails(tmp_path, fake_env,
 
 class EndlessModel:
     """A model that never stops (or, with ``nothing``, stops at once): ``generate`` returns
-    ``max_new_tokens`` tokens of no end-of-text, ignoring any logits processor."""
+    ``max_new_tokens`` tokens of no end-of-text, ignoring any logits processor; the prompt
+    itself runs through the real tiny model."""
 
-    def __init__(self, nothing: bool = False) -> None:
+    def __init__(self, model, nothing: bool = False) -> None:
+        self.model = model
+        self.config = model.config
         self.nothing = nothing
 
-    def generate(self, ids, max_new_tokens, num_return_sequences, **kwargs):
+    def __call__(self, *args, **kwargs):
+        return self.model(*args, **kwargs)
+
+    def generate(self, batch, max_new_tokens, **kwargs):
         import torch
 
-        eos = kwargs["eos_token_id"]
-        new = torch.full((num_return_sequences, max_new_tokens), 40)  # one letter, forever
+        new = torch.full((batch.shape[0], max_new_tokens), 40)  # one letter, forever
         if self.nothing:
-            new[:, 0] = eos
-        return torch.cat([ids.repeat(num_return_sequences, 1), new], dim=1)
+            new[:, 0] = kwargs["eos_token_id"]
+        return torch.cat([batch, new], dim=1)
 
 
 @pytest.mark.parametrize("mode", ["constrained", "free"])
 @pytest.mark.parametrize("nothing", [False, True])
 def test_endless_or_empty_answers_are_failed_candidates(tiny_model, mode, nothing):
     generator = TextGenerator(tiny_model, threads=1)
-    generator.model = EndlessModel(nothing)
+    generator.model = EndlessModel(generator.model, nothing)
     config = TransformersRewardConfig(model=str(tiny_model), mode=mode, candidates=2)
     settings = SamplingSettings(config.max_new_tokens, 1.0, 1.0)
     grammar = TemplateGrammar(NAMES, 3)
