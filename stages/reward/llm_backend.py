@@ -49,11 +49,8 @@ def llm_metrics(results: list[DemoRewards], elapsed: float) -> dict[str, Any]:
     rewards: list[NodeReward] = [r for d in results for r in d.rewards.values()]
     candidates = [c for r in rewards for c in r.candidates]
     written = [r for r in rewards if not r.fallback]
-    rounds_needed = [
-        1 + max(c.round for c in r.candidates if c.passed) if r.chosen is not None else None
-        for r in rewards
-    ]
-    needed = [n for n in rounds_needed if n is not None]
+    # a leaf stops at its first round with a passing candidate: the chosen one's round
+    needed = [1 + r.candidates[r.chosen].round for r in written if r.chosen is not None]
     return {
         "llm_leaves": len(rewards),
         "llm_validated": len(written),
