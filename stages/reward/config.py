@@ -186,8 +186,8 @@ class TransformersRewardConfig(StageSettings):
         160,
         ge=8,
         le=1024,
-        description="Token limit per answer: an answer cut by it is a failed candidate in "
-        "constrained mode.",
+        description="Token limit per answer: an answer cut by it is a failed candidate (both "
+        "modes).",
     )
     temperature: float = Field(0.8, gt=0, le=2.0)
     top_p: float = Field(0.95, gt=0, le=1.0)
