@@ -19,7 +19,6 @@ import numpy as np
 
 from env.config import EnvConfig
 from env.features import feature_groups, feature_names
-from stages.base import StageError
 from stages.reward.config import DemoRewardConfig, TransformersRewardConfig, ValidationSettings
 from stages.reward.derive import DerivedReward, derive_reward, segment_frames
 from stages.reward.expression import (
@@ -28,7 +27,13 @@ from stages.reward.expression import (
     compile_expression,
     parse_expression,
 )
-from stages.reward.tasks import DemoTask, LeafTask, load_commands, load_feature_log
+from stages.reward.tasks import (
+    DemoTask,
+    LeafTask,
+    check_leaf_spans,
+    load_commands,
+    load_feature_log,
+)
 from stages.reward.termination import Termination
 from stages.reward.validation import (
     Baselines,
@@ -295,12 +300,7 @@ def reward_demo(task: DemoTask) -> DemoRewards:
     demo_config, settings = settings_of(parse_config(task.config))
     frames = load_feature_log(task.csv_path, names)
     commands = load_commands(task.csv_path) or None
-    for leaf in task.leaves:
-        if not 0 <= leaf.start < leaf.end <= len(frames):
-            raise StageError(
-                f"{task.demo_id} node {leaf.node_id}: segment [{leaf.start}, "
-                f"{leaf.end}) lies outside the demo log's {len(frames)} rows"
-            )
+    check_leaf_spans(task, len(frames))
     source = open_rollouts(env_config, task.npz_path, settings) if task.leaves else None
     try:
         rewards = {

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from env.features import feature_groups, feature_names
-from stages.base import StageContext, StageError
+from stages.base import StageContext
 from stages.reward import leaf_rewards
 from stages.reward.config import TransformersRewardConfig
 from stages.reward.leaf_rewards import DemoRewards, LeafJudge
@@ -35,7 +35,13 @@ from stages.reward.prompting import (
 )
 from stages.reward.reflection import feedback_text
 from stages.reward.reward_template import TemplateGrammar, parse_template, template_expression
-from stages.reward.tasks import DemoTask, LeafTask, load_commands, load_feature_log
+from stages.reward.tasks import (
+    DemoTask,
+    LeafTask,
+    check_leaf_spans,
+    load_commands,
+    load_feature_log,
+)
 from stages.seeding import stream_seed
 from stages.types import NodeReward, RewardCandidate, RewardSource
 
@@ -150,12 +156,7 @@ def reward_llm_demo(
     config = writer.config
     frames = load_feature_log(task.csv_path, writer.names)
     commands = load_commands(task.csv_path) or None
-    for leaf in task.leaves:
-        if not 0 <= leaf.start < leaf.end <= len(frames):
-            raise StageError(
-                f"{task.demo_id} node {leaf.node_id}: segment [{leaf.start}, "
-                f"{leaf.end}) lies outside the demo log's {len(frames)} rows"
-            )
+    check_leaf_spans(task, len(frames))
     source = leaf_rewards.open_rollouts(_env_config(task), task.npz_path, config.validation)
     rewards: dict[str, NodeReward] = {}
     try:

@@ -132,3 +132,14 @@ def load_feature_log(csv_path: str | Path, names: list[str]) -> np.ndarray:
     if not np.isfinite(frames).all():
         raise StageError(f"demo log {path.name} holds non-finite feature values")
     return frames
+
+
+def check_leaf_spans(task: DemoTask, rows: int) -> None:
+    """Every leaf of ``task`` lies inside its demo log of ``rows`` rows (else a StageError
+    naming the node): a tree edited by hand can point past the recording."""
+    for leaf in task.leaves:
+        if not 0 <= leaf.start < leaf.end <= rows:
+            raise StageError(
+                f"{task.demo_id} node {leaf.node_id}: segment [{leaf.start}, "
+                f"{leaf.end}) lies outside the demo log's {rows} rows"
+            )

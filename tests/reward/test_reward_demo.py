@@ -226,3 +226,14 @@ def test_a_joint_that_moves_a_large_share_joins_the_pose_beyond_max_features():
         "q_boom"
         not in derive_reward(frames, NAMES, 10, 20, DemoRewardConfig(pose_share=0.6)).features
     )
+
+
+def test_a_leaf_past_the_end_of_its_demo_log_is_refused_naming_the_node() -> None:
+    from stages.base import StageError
+    from stages.reward.tasks import DemoTask, LeafTask, check_leaf_spans
+
+    leaves = [LeafTask("1.1", 0, 40), LeafTask("1.2", 40, 120)]
+    task = DemoTask("demo_007", "log.csv", None, leaves, env_config={}, config={}, seed=0)
+    check_leaf_spans(task, 120)  # the last leaf ends on the log's last row: fine
+    with pytest.raises(StageError, match=r"demo_007 node 1\.2: segment \[40, 120\) lies outside"):
+        check_leaf_spans(task, 100)
