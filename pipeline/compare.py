@@ -182,6 +182,26 @@ def statistics(values: list[float]) -> dict[str, float | None]:
     }
 
 
+def _protocol_name(label: str) -> str:
+    """``stepping-v1`` of ``stepping-v1@<digest>`` or ``stepping-v1 (stage metrics)``."""
+    return label.split("@")[0].split(" (")[0]
+
+
+def _refuse_mixed_protocols(protocols: dict[str, set[str]]) -> None:
+    """One protocol per metric over the sources, and one protocol name over the metrics (a
+    stage's own metrics and a re-evaluation of the same run sit in one table; results of
+    different protocols never do)."""
+    mixed = [labels for labels in protocols.values() if len(labels) > 1]
+    names = {_protocol_name(label) for labels in protocols.values() for label in labels}
+    if mixed or len(names) > 1:
+        shown = mixed[0] if mixed else set().union(*protocols.values())
+        raise StageError(
+            "compare: these results were measured under different evaluation protocols ("
+            + ", ".join(sorted(shown))
+            + "); compare results of one protocol"
+        )
+
+
 def compare_sources(
     paths: list[Path], metrics: list[str], obstacle_height: float | None = None
 ) -> ComparisonTable:
@@ -191,7 +211,8 @@ def compare_sources(
             "compare: no manifest could be read"
             + "".join(f"; {p.source}: {p.reason}" for p in problems[:3])
         )
-    rows, protocols = [], set()
+    rows: list[Row] = []
+    protocols: dict[str, set[str]] = {}  # metric -> the protocols its values were measured under
     for metric in metrics:
         groups: dict[str, list[Source]] = {}
         for source in sources:
@@ -204,7 +225,8 @@ def compare_sources(
                 if value is None:
                     missing.append(source.name)
                     continue
-                protocols.add(protocol)
+                if protocol is not None:
+                    protocols.setdefault(metric, set()).add(protocol)
                 key = str(source.seed) if source.seed is not None else source.name
                 values[key] = value
             rows.append(
@@ -217,13 +239,9 @@ def compare_sources(
                     **statistics(list(values.values())),
                 )
             )
-    if len(protocols) > 1:
-        raise StageError(
-            "compare: these results were measured under different evaluation protocols ("
-            + ", ".join(sorted(str(p) for p in protocols))
-            + "); compare results of one protocol"
-        )
-    protocol = next(iter(protocols)) if protocols else None
+    _refuse_mixed_protocols(protocols)
+    labels = sorted(set().union(*protocols.values())) if protocols else []
+    protocol = "; ".join(labels) if labels else None
     return ComparisonTable(metrics=metrics, protocol=protocol, rows=rows, problems=problems)
 
 

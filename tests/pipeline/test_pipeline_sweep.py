@@ -149,3 +149,15 @@ def test_results_of_different_protocols_are_not_compared(tmp_path: Path, monkeyp
     assert compare_sources([a], ["train:rate"]).rows[0].n == 1
     with pytest.raises(StageError, match="different evaluation protocols"):
         compare_sources([a, b], ["train:rate"])
+
+
+def test_a_runs_own_metrics_and_its_reevaluation_share_a_table_but_protocols_do_not() -> None:
+    from pipeline.compare import _refuse_mixed_protocols
+
+    evaluated, own = {"stepping-v1@922b"}, {"stepping-v1 (stage metrics)"}
+    same_run = {"task_success.chain": evaluated, "train:wall_s.total": own}
+    _refuse_mixed_protocols(same_run)  # one protocol, measured two ways: one table
+    with pytest.raises(StageError, match="different evaluation protocols"):
+        _refuse_mixed_protocols({"task_success.chain": {"stepping-v1@922b", "stepping-v1@0aa1"}})
+    with pytest.raises(StageError, match="other"):
+        _refuse_mixed_protocols({"task_success.chain": evaluated, "x": {"other (stage metrics)"}})
