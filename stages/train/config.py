@@ -140,7 +140,23 @@ class HighLevelConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     enabled: bool = True
-    decisions: int = Field(256, ge=1, description="High-level decisions to train on.")
+    decisions: int = Field(
+        256, ge=0, description="High-level decisions of PPO fine-tuning (0: the warm start only)."
+    )
+    imitation_episodes: int = Field(
+        16,
+        ge=0,
+        description="Warm start: episodes of the demonstration's option order (the chain) "
+        "cloned into the policy before PPO; 0 = start from a uniform policy.",
+    )
+    imitation_epochs: int = Field(200, ge=1, description="Epochs of cloning the teacher.")
+    imitation_learning_rate: float = Field(1e-3, gt=0)
+    selection_episodes: int = Field(
+        8,
+        ge=0,
+        description="Seeded episodes on which the fine-tuned policy must do at least as well "
+        "as the cloned one (goal rate, then return) to be kept; 0 = keep the fine-tuned one.",
+    )
     n_steps: int = Field(64, ge=4)
     batch_size: int = Field(32, ge=2)
     n_epochs: int = Field(10, ge=1)

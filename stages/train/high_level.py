@@ -236,29 +236,54 @@ class _OptionSequence(ABC):
 
 
 class ChainController(_OptionSequence):
-    """Runs the options in the tree's order; each until its termination or step limit."""
+    """Runs the options in the tree's order; each until its termination or step limit.
+
+    With ``retries``, an option that ran into its step limit without reaching its
+    termination runs again from where it stopped, up to that many times, before the chain
+    goes on (the simple recovery of the hierarchy issue; 0 = the plain chain).
+    """
 
     name = "chain"
 
-    def __init__(self, library: OptionLibrary, hold_after: int = 0) -> None:
+    def __init__(self, library: OptionLibrary, hold_after: int = 0, retries: int = 0) -> None:
         super().__init__(library, hold_after)
         self.next_index = 0
+        self.retries = retries
+        self._retried = 0
 
     def _restart(self) -> None:
         self.next_index = 0
+        self._retried = 0
 
     def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        links = self.runner.links
+        if links and not links[-1]["reached"] and self._retried < self.retries:
+            self._retried += 1
+            return int(links[-1]["index"])
+        self._retried = 0
         if self.next_index >= len(self.runner.library):
             return None
         self.next_index += 1
         return self.next_index - 1
 
 
-def high_level_observation(obs: np.ndarray, last_option: int | None, n_options: int) -> np.ndarray:
-    """The high level sees the env observation and which option ran last (one-hot, or none)."""
+def high_level_observation(
+    obs: np.ndarray, last_option: int | None, n_options: int, last_missed: bool | None = None
+) -> np.ndarray:
+    """The high level sees the env observation, which option ran last (one-hot, or none)
+    and, unless ``last_missed`` is None (policies trained before it existed), whether that
+    option ended at its step limit without reaching its termination."""
     onehot = np.zeros(n_options + 1, dtype=np.float32)
     onehot[n_options if last_option is None else last_option] = 1.0
-    return np.concatenate([np.asarray(obs, dtype=np.float32), onehot])
+    parts = [np.asarray(obs, dtype=np.float32), onehot]
+    if last_missed is not None:
+        parts.append(np.array([1.0 if last_missed else 0.0], dtype=np.float32))
+    return np.concatenate(parts)
+
+
+def takes_missed_flag(model: Any, base_size: int, n_options: int) -> bool:
+    """Does this high-level policy see the "last option missed" flag (newer layout)?"""
+    return int(model.observation_space.shape[0]) == base_size + n_options + 2
 
 
 class LearnedController(_OptionSequence):
@@ -289,7 +314,11 @@ class LearnedController(_OptionSequence):
 
     def choose(self, obs: np.ndarray, raw: np.ndarray) -> int:
         library = self.runner.library
-        hl_obs = high_level_observation(obs, self.last, len(library))
+        missed = None
+        if takes_missed_flag(self.model, len(obs), len(library)):
+            links = self.runner.links
+            missed = bool(links) and not links[-1]["reached"]
+        hl_obs = high_level_observation(obs, self.last, len(library), missed)
         if self.masking:
             mask = library.mask(np.asarray(obs), self.mask_ratio, raw)
             action, _ = self.model.predict(hl_obs, deterministic=True, action_masks=mask)
@@ -322,16 +351,18 @@ class SemiMdpEnv(gym.Env):
         masking: bool = True,
         mask_ratio: float = 2.0,
         max_steps: int | None = None,
+        missed_flag: bool = True,
     ) -> None:
         self.task_env = task_env
+        self.missed_flag = missed_flag
         self.library = library
         self.max_decisions = max_decisions
         self.masking = masking
         self.mask_ratio = mask_ratio
         self.max_steps = max_steps
-        n = len(library)
-        low = np.concatenate([task_env.observation_space.low, np.zeros(n + 1)]).astype(np.float32)
-        high = np.concatenate([task_env.observation_space.high, np.ones(n + 1)]).astype(np.float32)
+        n, extra = len(library), len(library) + (2 if missed_flag else 1)
+        low = np.concatenate([task_env.observation_space.low, np.zeros(extra)]).astype(np.float32)
+        high = np.concatenate([task_env.observation_space.high, np.ones(extra)]).astype(np.float32)
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.action_space = gym.spaces.Discrete(n)
         self.env_steps = 0  # low-level steps over the env's lifetime: the training budget
@@ -346,7 +377,8 @@ class SemiMdpEnv(gym.Env):
         self._last = None
         self._decisions = 0
         self._episode_steps = 0
-        return high_level_observation(self._obs, None, len(self.library)), info
+        missed = False if self.missed_flag else None
+        return high_level_observation(self._obs, None, len(self.library), missed), info
 
     def action_masks(self) -> np.ndarray:
         if not self.masking:
@@ -358,7 +390,7 @@ class SemiMdpEnv(gym.Env):
         k = int(action)
         base = self.task_env.base
         prev_raw = np.asarray(base.raw_features(), dtype=np.float64)
-        total, terminated, truncated, info, steps = 0.0, False, False, {}, 0
+        total, terminated, truncated, info, steps, reached = 0.0, False, False, {}, 0, False
         obs = self._obs
         limit = self.library.entries[k].step_limit
         self.library.start_run(k)
@@ -369,7 +401,11 @@ class SemiMdpEnv(gym.Env):
             steps += 1
             total += float(reward)
             raw = np.asarray(base.raw_features(), dtype=np.float64)
-            if terminated or truncated or self.library.run_reached(k, raw, prev_raw):
+            if self.library.run_reached(k, raw, prev_raw):
+                reached = True
+                break
+            if terminated or truncated:
+                reached = termination_reason(info) in GOAL_REASONS
                 break
             prev_raw = raw
         self.env_steps += steps
@@ -383,8 +419,10 @@ class SemiMdpEnv(gym.Env):
         info = dict(info)
         info["is_success"] = termination_reason(info) in GOAL_REASONS
         info["option_steps"] = steps
+        info["option_reached"] = reached
+        missed = (not reached) if self.missed_flag else None
         return (
-            high_level_observation(obs, k, len(self.library)),
+            high_level_observation(obs, k, len(self.library), missed),
             total,
             bool(terminated),
             bool(truncated),
@@ -392,11 +430,22 @@ class SemiMdpEnv(gym.Env):
         )
 
 
-def train_high_level(env: SemiMdpEnv, config: Any, seed: int, tensorboard_dir: str | None = None):
-    """MaskablePPO (sb3-contrib) on the semi-MDP; returns (model, curve rows)."""
+def train_high_level(
+    env: SemiMdpEnv,
+    config: Any,
+    seed: int,
+    tensorboard_dir: str | None = None,
+    teacher: Any = None,
+) -> tuple[Any, list[dict[str, float]], dict[str, Any] | None]:
+    """MaskablePPO (sb3-contrib) on the semi-MDP, warm-started by cloning ``teacher`` (a
+    :class:`~stages.train.high_level_imitation.TeacherData`) when given; returns (model,
+    curve rows, the cloned policy's weights before fine-tuning or None)."""
+    import copy
+
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.monitor import Monitor
 
+    from stages.train.high_level_imitation import clone_teacher
     from stages.train.sb3_utils import CurveRecorder, silence_logger
 
     monitored = Monitor(env, info_keywords=("is_success",))
@@ -415,6 +464,18 @@ def train_high_level(env: SemiMdpEnv, config: Any, seed: int, tensorboard_dir: s
         tensorboard_log=tensorboard_dir,
     )
     silence_logger(model, tensorboard_dir)
+    cloned = None
+    if teacher is not None:
+        clone_teacher(
+            model,
+            teacher,
+            epochs=config.imitation_epochs,
+            batch_size=config.batch_size,
+            learning_rate=config.imitation_learning_rate,
+            seed=seed,
+        )
+        cloned = copy.deepcopy(model.policy.state_dict())
     curve = CurveRecorder()
-    model.learn(total_timesteps=config.decisions, callback=curve, tb_log_name="high_level")
-    return model, curve.rows
+    if config.decisions > 0:
+        model.learn(total_timesteps=config.decisions, callback=curve, tb_log_name="high_level")
+    return model, curve.rows, cloned

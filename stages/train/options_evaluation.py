@@ -88,17 +88,13 @@ def _learned_controller(run: OptionsRun, hierarchy: _Hierarchy, model: Any) -> A
     )
 
 
-def _train_high_level(run: OptionsRun, hierarchy: _Hierarchy) -> tuple[Any, list, int]:
-    """MaskablePPO over the options; returns (model, curve rows, env steps it used)."""
-    from stages.train.high_level import SemiMdpEnv, train_high_level
+def _semi_mdp(run: OptionsRun, hierarchy: _Hierarchy, env_seed: int) -> Any:
+    from stages.train.high_level import SemiMdpEnv
     from stages.train.option_env import StartStateEnv
 
-    hl = run.config.high_level
-    noise = run.config.evaluation.start_noise
-    task_env = StartStateEnv(
-        run.env_config, run.plan.task_start, noise, noise, seed=run.seeds.high_level_env()
-    )
-    semi = SemiMdpEnv(
+    hl, noise = run.config.high_level, run.config.evaluation.start_noise
+    task_env = StartStateEnv(run.env_config, run.plan.task_start, noise, noise, seed=env_seed)
+    return SemiMdpEnv(
         task_env,
         hierarchy.library,
         hierarchy.max_decisions,
@@ -106,9 +102,48 @@ def _train_high_level(run: OptionsRun, hierarchy: _Hierarchy) -> tuple[Any, list
         hl.mask_ratio,
         hierarchy.max_steps,
     )
+
+
+def _train_high_level(run: OptionsRun, hierarchy: _Hierarchy) -> tuple[Any, list, int]:
+    """The high level: warm start on the demo order, MaskablePPO, and the better of the two
+    on selection episodes; returns (model, curve rows, env steps it used)."""
+    from stages.train.high_level import train_high_level
+    from stages.train.high_level_imitation import semi_mdp_score, teacher_rollouts
+
+    hl = run.config.high_level
+    semi = _semi_mdp(run, hierarchy, run.seeds.high_level_env())
+    teacher = None
+    if hl.imitation_episodes:
+        teacher = teacher_rollouts(
+            semi, run.seeds.high_level_imitation(hl.imitation_episodes), hl.gamma
+        )
+        run.ctx.log(
+            f"train[options]: high level: the demo order reached the goal in {teacher.goals}/"
+            f"{teacher.episodes} warm-start episodes ({len(teacher.actions)} decisions cloned, "
+            f"{teacher.masked} masked)"
+        )
     board = str(run.out_dir / "tensorboard")  # beside the options' runs
-    model, curve = train_high_level(semi, hl, run.seeds.high_level_training(), board)
-    return model, curve, semi.env_steps
+    model, curve, cloned = train_high_level(
+        semi, hl, run.seeds.high_level_training(), board, teacher
+    )
+    steps = semi.env_steps
+    if cloned is not None and hl.selection_episodes and hl.decisions:
+        judge = _semi_mdp(run, hierarchy, run.seeds.high_level_selection_env())
+        seeds = run.seeds.high_level_selection(hl.selection_episodes)
+        tuned_weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
+        tuned = semi_mdp_score(judge, model, seeds)
+        model.policy.load_state_dict(cloned)
+        warm = semi_mdp_score(judge, model, seeds)
+        keep = "fine-tuned" if tuned >= warm else "cloned"
+        if keep == "fine-tuned":
+            model.policy.load_state_dict(tuned_weights)
+        steps += judge.env_steps
+        run.ctx.log(
+            f"train[options]: high level: kept the {keep} policy (goal rate, return on "
+            f"{len(seeds)} selection episodes: fine-tuned {tuned[0]:.2f}, {tuned[1]:.1f}; "
+            f"cloned {warm[0]:.2f}, {warm[1]:.1f})"
+        )
+    return model, curve, steps
 
 
 def _train_baseline(run: OptionsRun, budget: int) -> Any:

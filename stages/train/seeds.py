@@ -98,6 +98,18 @@ class OptionsSeeds:
         """The learned high level's MaskablePPO."""
         return self._one("high_level_training")
 
+    def high_level_imitation(self, count: int) -> list[int]:
+        """The teacher's episodes of the high level's warm start."""
+        return self._many("high_level_imitation", count)
+
+    def high_level_selection_env(self) -> int:
+        """The env of those selection episodes (its start noise)."""
+        return self._one("high_level_selection_env")
+
+    def high_level_selection(self, count: int) -> list[int]:
+        """Episodes that choose between the cloned and the fine-tuned high level."""
+        return self._many("high_level_selection", count)
+
     def baseline_training(self) -> int:
         """The flat PPO baseline on the same budget."""
         return self._one("baseline_training")

@@ -118,23 +118,26 @@ def test_masks_allow_the_option_whose_start_is_nearest(cloned) -> None:
     library, task_env, _, _ = cloned
     semi = SemiMdpEnv(task_env, library, max_decisions=8, masking=True, mask_ratio=1.5)
     obs, _ = semi.reset(seed=4)
-    assert obs.shape == (task_env.observation_space.shape[0] + len(library) + 1,)
+    # env observation, "which option ran last" (one-hot, or none) and "it missed its end"
+    assert obs.shape == (task_env.observation_space.shape[0] + len(library) + 2,)
     mask = semi.action_masks()
     assert mask[0] and not mask.all()
     obs, reward, _terminated, _truncated, info = semi.step(0)
     assert 1 <= info["option_steps"] <= library.entries[0].step_limit
     assert semi.env_steps == info["option_steps"] and np.isfinite(reward)
     assert obs[task_env.observation_space.shape[0] + 0] == 1.0  # "option 1 ran last"
+    assert obs[-1] == float(not info["option_reached"])
     assert semi.action_masks()[1]  # after driving, raising the boom may start
 
 
 def test_learned_high_level_trains_and_picks_options(cloned) -> None:
     library, task_env, _, _ = cloned
     semi = SemiMdpEnv(task_env, library, max_decisions=6, masking=True, mask_ratio=1.5)
-    model, curve = train_high_level(
+    model, curve, cloned = train_high_level(
         semi, HighLevelConfig(decisions=24, n_steps=12, batch_size=6, n_epochs=2), seed=0
     )
     assert semi.env_steps > 0 and curve and all(np.isfinite(r["return"]) for r in curve)
+    assert cloned is None  # no teacher given: no warm start
     controller = LearnedController(library, model, masking=True, mask_ratio=1.5, max_decisions=6)
     obs, _ = task_env.reset(seed=9)
     controller.reset(task_env)
@@ -144,3 +147,66 @@ def test_learned_high_level_trains_and_picks_options(cloned) -> None:
             break
     assert 1 <= controller.decisions <= 6
     assert controller.links[0]["option"] == "1"  # only option 1 may start at the task start
+
+
+def test_a_chain_with_retries_reruns_an_option_that_missed_its_termination(cloned) -> None:
+    import copy
+    import dataclasses
+
+    library, task_env, _, _ = cloned
+    # one step per option: every option runs into its step limit, none reaches its end
+    short = copy.copy(library)
+    short.entries = [dataclasses.replace(e, step_limit=1) for e in library.entries]
+    thrice = [node for node in ("1", "2", "3", "4") for _ in range(3)]
+    for retries, expected in ((0, ["1", "2", "3", "4"]), (2, thrice)):
+        controller = ChainController(short, retries=retries)
+        obs, _ = task_env.reset(seed=3)
+        controller.reset(task_env)
+        while (action := controller.act(obs, task_env)) is not None:
+            obs, *_ = task_env.step(action)
+        assert [link["option"] for link in controller.links] == expected
+        assert not any(link["reached"] for link in controller.links)
+
+
+def test_the_warm_start_clones_the_demo_order_into_the_learned_high_level(cloned) -> None:
+    from stages.train.high_level_imitation import demo_order, teacher_rollouts
+
+    library, task_env, _, _ = cloned
+    # no masks: they may forbid the teacher's next option where a link fell short
+    semi = SemiMdpEnv(task_env, library, max_decisions=6, masking=False)
+    teacher = teacher_rollouts(semi, [5, 6], gamma=0.99)
+    assert teacher.episodes == 2 and len(teacher.actions) >= 8 and 0 <= teacher.masked <= 8
+    assert teacher.observations.shape[1] == semi.observation_space.shape[0]
+    assert np.isfinite(teacher.returns).all()
+    # the teacher's choices are the tree's order, read from the "last option" one-hot
+    base = task_env.observation_space.shape[0]
+    for obs, action in zip(teacher.observations, teacher.actions, strict=True):
+        onehot = obs[base : base + len(library) + 1]
+        last = int(np.argmax(onehot))
+        assert action == demo_order(None if last == len(library) else last, len(library))
+    config = HighLevelConfig(decisions=0, n_steps=12, batch_size=6, imitation_epochs=300)
+    model, curve, cloned_weights = train_high_level(semi, config, seed=0, teacher=teacher)
+    assert curve == [] and cloned_weights is not None  # no fine-tuning: the clone itself
+    controller = LearnedController(library, model, masking=False, mask_ratio=1.5, max_decisions=6)
+    obs, _ = task_env.reset(seed=9)
+    controller.reset(task_env)
+    while (action := controller.act(obs, task_env)) is not None:
+        obs, _, terminated, truncated, _ = task_env.step(action)
+        if terminated or truncated:
+            break
+    # a uniform policy over four options would give this order with probability 1/256
+    assert [link["option"] for link in controller.links][:4] == ["1", "2", "3", "4"]
+
+
+def test_old_high_level_policies_without_the_missed_flag_still_load(cloned) -> None:
+    library, task_env, _, _ = cloned
+    old = SemiMdpEnv(task_env, library, max_decisions=6, missed_flag=False)
+    new = SemiMdpEnv(task_env, library, max_decisions=6)
+    assert new.observation_space.shape[0] == old.observation_space.shape[0] + 1
+    model, _, _ = train_high_level(
+        old, HighLevelConfig(decisions=12, n_steps=12, batch_size=6, n_epochs=1), seed=0
+    )
+    controller = LearnedController(library, model, masking=True, mask_ratio=1.5, max_decisions=2)
+    obs, _ = task_env.reset(seed=9)
+    controller.reset(task_env)
+    assert controller.act(obs, task_env) is not None  # the old observation layout is used

@@ -1,0 +1,228 @@
+"""Benchmark: high-level controllers over the same trained options, per training seed.
+
+Takes finished ``options`` runs (the child manifests of an ``arter sweep`` over training
+seeds), loads each run's saved options (as ``arter evaluate`` does, nothing is retrained
+below the high level) and compares, on the same fresh evaluation episodes under the
+manifest's pinned protocol:
+
+- ``chain``: the fixed chain (the tree's order), as the train stage evaluates it;
+- ``chain_retry``: the chain that reruns an option once when it missed its termination;
+- ``learned_scratch``: the learned high level as trained before the warm start existed
+  (MaskablePPO from a uniform policy, 256 decisions, masks);
+- ``learned_clone``: the warm start alone: the demo order cloned (16 episodes), no masks;
+- ``learned_tuned``: the warm start, then 256 decisions of PPO, then the better of the two
+  on 8 selection episodes (the train stage's default since the warm start), no masks;
+- ``learned_tuned_masked``: the same with the start-state masks.
+
+Every training seed comes from the run's own train-stage seed through the same named
+streams the train stage uses; the evaluation seeds (``--seed-offset``) are checked against
+the seeds the run recorded as its own. One rate per run and controller, then the mean
+with its 95 % bootstrap interval over runs (``pipeline.compare.statistics``).
+
+    python -m benchmarks.high_level_variants DIR_OR_MANIFESTS... [--episodes 40]
+        [--seed-offset 9000] [--variants chain learned_clone ...] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+VARIANTS = (
+    "chain",
+    "chain_retry",
+    "learned_scratch",
+    "learned_clone",
+    "learned_tuned",
+    "learned_tuned_masked",
+)
+
+
+def _manifests(paths: list[str]) -> list[Path]:
+    out: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            out.extend(sorted((path / "children").glob("*.json")))
+        else:
+            out.append(path)
+    return out
+
+
+def _high_level_settings(variant: str, base: Any) -> Any:
+    if variant == "learned_scratch":
+        return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})
+    if variant == "learned_clone":
+        return base.model_copy(update={"decisions": 0, "masking": False})
+    if variant == "learned_tuned":
+        return base.model_copy(update={"masking": False})
+    return base.model_copy(update={"masking": True})
+
+
+def _train_learned(variant: str, run: dict[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+    """The variant's high-level model, its settings, and what training it cost."""
+    from stages.train.high_level import SemiMdpEnv, train_high_level
+    from stages.train.high_level_imitation import semi_mdp_score, teacher_rollouts
+    from stages.train.option_env import StartStateEnv
+
+    hl = _high_level_settings(variant, run["config"].high_level)
+    seeds, noise = run["seeds"], run["start_noise"]
+
+    def semi(seed: int) -> SemiMdpEnv:
+        task = StartStateEnv(run["env_config"], run["task_start"], noise, noise, seed=seed)
+        return SemiMdpEnv(
+            task, run["library"], run["max_decisions"], hl.masking, hl.mask_ratio, run["max_steps"]
+        )
+
+    env = semi(seeds.high_level_env())
+    teacher = None
+    info: dict[str, Any] = {}
+    if hl.imitation_episodes:
+        teacher = teacher_rollouts(env, seeds.high_level_imitation(hl.imitation_episodes), hl.gamma)
+        info["teacher_goals"] = teacher.goals
+        info["teacher_masked"] = teacher.masked
+    model, _curve, cloned = train_high_level(env, hl, seeds.high_level_training(), None, teacher)
+    steps = env.env_steps
+    if cloned is not None and hl.selection_episodes and hl.decisions:
+        judge = semi(seeds.high_level_selection_env())
+        chosen = seeds.high_level_selection(hl.selection_episodes)
+        tuned_weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
+        tuned = semi_mdp_score(judge, model, chosen)
+        model.policy.load_state_dict(cloned)
+        warm = semi_mdp_score(judge, model, chosen)
+        info["kept"] = "fine-tuned" if tuned >= warm else "cloned"
+        if info["kept"] == "fine-tuned":
+            model.policy.load_state_dict(tuned_weights)
+        steps += judge.env_steps
+    info["env_steps"] = steps
+    return model, hl, info
+
+
+def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int) -> dict[str, Any]:
+    from env.config import EnvConfig
+    from pipeline.reevaluate import _context, check_seeds, train_result_ready
+    from pipeline.store import load_manifest
+    from stages.protocol import protocol_named
+    from stages.train.config import EvaluationConfig
+    from stages.train.evaluation import evaluate_controller
+    from stages.train.high_level import ChainController, LearnedController
+    from stages.train.options_backend import OptionsBackend
+    from stages.train.options_saved import load_option_controllers
+    from stages.train.reevaluation import ReevaluationSettings, evaluation_env, task_start
+
+    loaded = load_manifest(manifest)
+    train_result_ready(loaded)
+    check_seeds(loaded, offset, episodes)
+    config = loaded.manifest.stage_config("train")
+    ctx = _context(loaded, lambda _message: None)
+    protocol = protocol_named(loaded.manifest.protocol)
+    settings = ReevaluationSettings(protocol=protocol, episodes=episodes, seed_offset=offset)
+    env_config = evaluation_env(ctx, settings)
+    start = task_start(ctx)
+    library = load_option_controllers(ctx, config, env_config)["chain"].runner.library
+    env_cfg = EnvConfig.model_validate(env_config)
+    hold = 2 * math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 5
+    backend = OptionsBackend(config)
+    run = {
+        "config": config,
+        "seeds": backend.seeds(ctx),
+        "env_config": env_config,
+        "task_start": start,
+        "library": library,
+        "start_noise": protocol.start_noise,
+        "max_decisions": config.high_level.max_decisions or 2 * len(library),
+        "max_steps": protocol.max_steps or env_cfg.max_steps,
+    }
+    evaluation = EvaluationConfig(
+        episodes=episodes,
+        start_noise=protocol.start_noise,
+        max_steps=protocol.max_steps,
+        video=False,
+    )
+    out: dict[str, Any] = {"manifest": str(manifest), "options": len(library), "variants": {}}
+    for variant in variants:
+        started = time.perf_counter()
+        info: dict[str, Any] = {}
+        if variant.startswith("chain"):
+            controller: Any = ChainController(library, hold, retries=int(variant == "chain_retry"))
+        else:
+            model, hl, info = _train_learned(variant, run)
+            controller = LearnedController(
+                library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold
+            )
+        result = evaluate_controller(
+            env_config, start, controller, evaluation, settings.seeds, None
+        )
+        summary = result["summary"]
+        episodes_out = result["episodes"]
+        out["variants"][variant] = {
+            "goal": summary["success_rate"],
+            "crossed": summary["crossed_rate"],
+            "falls": summary["fall_rate"],
+            "missed_some": sum(map(_missed_some, episodes_out)),
+            "goal_when_missed": _goal_when_missed(episodes_out),
+            "seconds": round(time.perf_counter() - started, 1),
+            **info,
+        }
+    return out
+
+
+def _missed_some(episode: dict[str, Any]) -> bool:
+    """Did some option of this episode miss its termination (step limit, fall)?"""
+    return any(not link["reached"] for link in episode.get("links", []))
+
+
+def _goal_when_missed(episodes: list[dict[str, Any]]) -> float | None:
+    """Goal rate over the episodes in which some option missed its termination."""
+    missed = [e for e in episodes if _missed_some(e)]
+    return None if not missed else sum(bool(e["success"]) for e in missed) / len(missed)
+
+
+def main() -> None:
+    from pipeline.compare import statistics
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="+", help="sweep folders or finished child manifests")
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--seed-offset", type=int, default=9000)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    runs = []
+    for manifest in _manifests(args.paths):
+        run = evaluate_run(manifest, args.variants, args.episodes, args.seed_offset)
+        runs.append(run)
+        if not args.json:
+            cells = ", ".join(f"{v} {r['goal']:.3f}" for v, r in run["variants"].items())
+            print(f"{manifest.name}: goal {cells}", flush=True)
+    summary = {}
+    for variant in args.variants:
+        for key in ("goal", "crossed", "falls"):
+            values = [r["variants"][variant][key] for r in runs]
+            summary[f"{variant}.{key}"] = {**statistics(values), "per_run": values}
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "episodes": args.episodes,
+                    "seed_offset": args.seed_offset,
+                    "runs": runs,
+                    "summary": summary,
+                }
+            )
+        )
+        return
+    print(f"\n{len(runs)} runs, {args.episodes} episodes each from seed {args.seed_offset}")
+    for name, row in summary.items():
+        print(
+            f"{name:32s} {row['mean']:.3f} [{row['ci_low']}, {row['ci_high']}]  "
+            + ", ".join(f"{v:.3f}" for v in row["per_run"])
+        )
+
+
+if __name__ == "__main__":
+    main()

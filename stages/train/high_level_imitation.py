@@ -1,0 +1,145 @@
+"""The learned high level's warm start and its choice between warm start and fine-tuning.
+
+Owns: rolling out the demonstration's option order (the tree's order: after option k comes
+k + 1) as a teacher in the semi-MDP, cloning it into the MaskablePPO policy (cross-entropy on
+the masked option distribution, then the critic fitted to the teacher's discounted returns,
+so that PPO's first updates start from sensible advantages), and the selection that keeps
+the fine-tuned policy only when it does at least as well as the cloned one on its own
+seeded episodes. Without the warm start the high level starts from a uniform policy over
+28 options and, on 256 decisions, learns almost nothing (goal rate 0.04 over five seeds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+def demo_order(last: int | None, n_options: int) -> int:
+    """The teacher's choice: the first option, then the next one in the tree's order (the
+    last one again once the order is through: it ends at the goal)."""
+    return 0 if last is None else min(last + 1, n_options - 1)
+
+
+@dataclass
+class TeacherData:
+    """Decisions of the teacher: high-level observations, options, masks, returns-to-go."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    masks: np.ndarray
+    returns: np.ndarray
+    goals: int
+    episodes: int
+    masked: int  # teacher decisions the masks forbade (taken, not cloned)
+
+
+def teacher_rollouts(semi: Any, seeds: list[int], gamma: float) -> TeacherData:
+    """Run the demo order in ``semi`` (a SemiMdpEnv) once per seed; its decisions.
+
+    Every decision is kept, also those whose option the mask forbids (the chain takes
+    them; ``masked`` counts them): the clone learns the order itself, and the masks act
+    only when it decides.
+    """
+    obs_rows, actions, masks, returns = [], [], [], []
+    goals = masked = 0
+    n = len(semi.library)
+    for seed in seeds:
+        obs, _ = semi.reset(seed=int(seed))
+        last: int | None = None
+        decisions: list[tuple[np.ndarray, int, np.ndarray]] = []
+        rewards: list[float] = []
+        done, info = False, {}
+        while not done:
+            mask = semi.action_masks()
+            k = demo_order(last, n)
+            decisions.append((obs, k, mask))
+            obs, reward, terminated, truncated, info = semi.step(k)
+            rewards.append(float(reward))
+            last, done = k, terminated or truncated
+        goals += int(bool(info.get("is_success")))
+        to_go, running = [], 0.0
+        for r in reversed(rewards):
+            running = r + gamma * running
+            to_go.append(running)
+        for (o, k, mask), g in zip(decisions, reversed(to_go), strict=True):
+            masked += int(not mask[k])
+            obs_rows.append(o)
+            actions.append(k)
+            masks.append(mask)
+            returns.append(g)
+    return TeacherData(
+        observations=np.asarray(obs_rows, dtype=np.float32),
+        actions=np.asarray(actions, dtype=np.int64),
+        masks=np.asarray(masks, dtype=bool),
+        returns=np.asarray(returns, dtype=np.float32),
+        goals=goals,
+        episodes=len(seeds),
+        masked=masked,
+    )
+
+
+def clone_teacher(
+    model: Any, data: TeacherData, *, epochs: int, batch_size: int, learning_rate: float, seed: int
+) -> float:
+    """Fit the policy's option distribution to the teacher (cross-entropy), then its critic
+    to the teacher's returns; returns the final cross-entropy.
+
+    The distribution is the unmasked one: where the masks allow only the teacher's option,
+    the masked cross-entropy is zero whatever the policy, and the clone would learn nothing.
+    """
+    import torch
+
+    from stages.train.sb3_utils import fit_value
+
+    policy = model.policy
+    if len(data.actions) == 0:
+        raise ValueError("the teacher made no decision: nothing to clone")
+    obs = torch.as_tensor(data.observations, device=policy.device)
+    actions = torch.as_tensor(data.actions, device=policy.device)
+    params = [p for name, p in policy.named_parameters() if "value" not in name]
+    optimiser = torch.optim.Adam(params, lr=learning_rate)
+    generator = torch.Generator().manual_seed(seed)
+    n, loss_value = len(obs), float("nan")
+    policy.set_training_mode(True)
+    for _ in range(epochs):
+        order = torch.randperm(n, generator=generator)
+        total = 0.0
+        for start in range(0, n, batch_size):
+            idx = order[start : start + batch_size]
+            dist = policy.get_distribution(obs[idx])
+            loss = -dist.log_prob(actions[idx]).mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * len(idx)
+        loss_value = total / n
+    policy.set_training_mode(False)
+    fit_value(
+        policy,
+        data.observations,
+        data.returns,
+        epochs=max(epochs // 2, 1),
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        seed=seed + 1,
+    )
+    return loss_value
+
+
+def semi_mdp_score(semi: Any, model: Any, seeds: list[int]) -> tuple[float, float]:
+    """(goal rate, mean return) of ``model``'s deterministic choices on seeded episodes."""
+    goals, total = 0, 0.0
+    for seed in seeds:
+        obs, _ = semi.reset(seed=int(seed))
+        done, episode_return, info = False, 0.0, {}
+        while not done:
+            action, _ = model.predict(obs, deterministic=True, action_masks=semi.action_masks())
+            obs, reward, terminated, truncated, info = semi.step(int(action))
+            episode_return += float(reward)
+            done = terminated or truncated
+        goals += int(bool(info.get("is_success")))
+        total += episode_return
+    return goals / max(len(seeds), 1), total / max(len(seeds), 1)
