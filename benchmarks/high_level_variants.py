@@ -165,6 +165,7 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
             "falls": summary["fall_rate"],
             "missed_some": sum(map(_missed_some, episodes_out)),
             "goal_when_missed": _goal_when_missed(episodes_out),
+            "failures": _failures(episodes_out),
             "seconds": round(time.perf_counter() - started, 1),
             **info,
         }
@@ -174,6 +175,17 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
 def _missed_some(episode: dict[str, Any]) -> bool:
     """Did some option of this episode miss its termination (step limit, fall)?"""
     return any(not link["reached"] for link in episode.get("links", []))
+
+
+def _failures(episodes: list[dict[str, Any]]) -> dict[str, int]:
+    """Failed episodes by "option that ran last: why the episode ended"."""
+    out: dict[str, int] = {}
+    for e in episodes:
+        if not e["success"]:
+            last = e["links"][-1]["option"] if e.get("links") else "-"
+            key = f"{last}: {e['reason']}"
+            out[key] = out.get(key, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
 def _goal_when_missed(episodes: list[dict[str, Any]]) -> float | None:
