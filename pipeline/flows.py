@@ -24,6 +24,7 @@ from prefect.task_runners import TaskRunner
 from pipeline.errors import ManifestError
 from pipeline.execute import StageOutcome, run_stage, select_stages
 from pipeline.manifest import RunnerConfig
+from pipeline.orphans import watch_parent
 from pipeline.runners import build_task_runner
 from pipeline.store import load_manifest, read_raw
 from stages.base import ResultCallback, StageError
@@ -32,6 +33,7 @@ from stages.base import ResultCallback, StageError
 @task(name="stage-item", cache_policy=NO_CACHE, persist_result=False)
 def run_item(fn: Callable[[Any], Any], item: Any) -> Any:
     """One unit of a stage's per-item work (a demo, a node, an option)."""
+    watch_parent()  # a worker whose run died stops too (pipeline.orphans)
     return fn(item)
 
 

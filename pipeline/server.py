@@ -38,6 +38,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Self
 
+from pipeline.orphans import die_with_parent
 from stages.base import StageError
 
 STARTUP_TIMEOUT_S = 90.0
@@ -124,6 +125,7 @@ class LocalPrefectServer:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
+                preexec_fn=die_with_parent,  # noqa: PLW1509 (only a prctl call)
             )
         deadline = time.monotonic() + self.timeout_s
         while not api_healthy(api_url):
