@@ -132,6 +132,13 @@ class ChainConfig(BaseModel):
     pool_demo_fraction: float = Field(
         0.5, ge=0, le=1, description="Share of resets drawn from the demo start afterwards."
     )
+    retries: int = Field(
+        0,
+        ge=0,
+        description="When the chain controller is evaluated: reruns of an option that ran into "
+        "its step limit short of its termination before the chain goes on (the chain passes' "
+        "rollouts stay plain).",
+    )
 
 
 class HighLevelConfig(BaseModel):

@@ -184,7 +184,9 @@ def evaluate_options(run: OptionsRun) -> ControllerResults:
 
     t = time.perf_counter()
     results = ControllerResults(
-        chain=_evaluate(run, ChainController(hierarchy.library, hierarchy.hold), seeds),
+        chain=_evaluate(
+            run, ChainController(hierarchy.library, hierarchy.hold, cfg.chain.retries), seeds
+        ),
         entries=hierarchy.library.entries,
     )
     run.wall["chain_eval"] = time.perf_counter() - t
@@ -214,7 +216,13 @@ def evaluate_options(run: OptionsRun) -> ControllerResults:
     # the stage's best_episode.
     if cfg.evaluation.video:
         t = time.perf_counter()
-        candidates = [("chain", results.chain, ChainController(hierarchy.library, hierarchy.hold))]
+        candidates = [
+            (
+                "chain",
+                results.chain,
+                ChainController(hierarchy.library, hierarchy.hold, cfg.chain.retries),
+            )
+        ]
         if results.learned is not None:
             candidates.append(
                 ("learned", results.learned, _learned_controller(run, hierarchy, model))

@@ -90,7 +90,8 @@ def load_option_controllers(
     _check_fits(library, env_config)
     # after the last option: stand still for twice the goal hold (it rolls to a stop first)
     hold = 2 * math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 5
-    controllers: dict[str, Any] = {"chain": ChainController(library, hold)}
+    chain = ChainController(library, hold, config.chain.retries)
+    controllers: dict[str, Any] = {"chain": chain}
     artifacts = ctx.results["train"].artifacts
     if "high_level" in artifacts:
         from sb3_contrib import MaskablePPO
