@@ -51,6 +51,7 @@ BODY_PARTS: dict[str, str] = {
 }
 CONTACT_PARTS: tuple[str, ...] = ("chassis", *PART_NAMES)
 DIVERGED_SPEED = 200.0  # m/s or rad/s: far beyond any actuator limit (wheels 4.45 rad/s)
+SHADOW_MAP_PX = 512  # software rendering: a 2048 px map cost 3x the frame time
 
 
 def _body_part(body_name: str) -> str | None:
@@ -86,8 +87,10 @@ class ArterEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self.render_width, self.render_height, self.camera = render_width, render_height, camera
-        # fast: no shadows, reflections or multisampling; with Mesa's software rasterizer
-        # that is about 8x less CPU per frame (0.075 -> 0.009 s at 320x240, measured)
+        # Mesa's software rasterizer does the rendering here. The default keeps shadows
+        # (they show which wheels are off the ground) but drops multisampling and
+        # reflections and draws a 512 px shadow map: 67 -> 21 ms per 320x240 frame
+        # (measured on 2 loaded cores, 2026-12-18). fast also drops the shadows: 10 ms.
         self.render_fast = render_fast
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.control_dt)}
 
@@ -478,12 +481,12 @@ class ArterEnv(gym.Env):
         """An RGB frame (H, W, 3) uint8 from a named camera, whatever the render_mode."""
         if self._renderer is None:
             ensure_headless_renderer()
-            if self.render_fast:
-                self.model.vis.quality.offsamples = 0
+            self.model.vis.quality.offsamples = 0
+            self.model.vis.quality.shadowsize = SHADOW_MAP_PX
             self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
             flags = self._renderer.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not self.render_fast
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = not self.render_fast
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self._renderer.update_scene(self.data, camera=camera or self.camera)
         return self._renderer.render()
 
