@@ -63,3 +63,21 @@ def test_every_shipped_manifest_validates(path: Path) -> None:
     loaded = load_manifest(path)
     assert loaded.manifest.name
     assert loaded.raw.get("$schema") == "schema.json"
+
+
+EXPERIMENTS = sorted((REPO / "manifests" / "experiments").glob("*.json"))
+
+
+@pytest.mark.parametrize("path", MANIFESTS + EXPERIMENTS, ids=lambda p: p.name)
+def test_every_shipped_manifest_configures_what_its_stages_need(path: Path) -> None:
+    """A stage whose upstream stage is not configured could never run (the HIRO and
+    Option-Critic experiments once had only record and train)."""
+    if path.name == "schema.json":
+        pytest.skip("not a manifest")
+    from pipeline.fingerprint import UPSTREAM
+
+    manifest = load_manifest(path).manifest
+    configured = {s for s in UPSTREAM if manifest.stage_config(s) is not None}
+    for stage in configured:
+        missing = [u for u in UPSTREAM[stage] if u not in configured]
+        assert not missing, f"{path.name}: stages.{stage} needs stages {missing}"
