@@ -38,6 +38,14 @@ class EpisodeSummary(Payload):
     return_mean: float = Field(description="Task reward (source report 6.1.3) per episode.")
     steps_mean: float
     reasons: dict[str, int] = Field(description="Why episodes ended, counted.")
+    lateral_offset_max: float | None = Field(
+        None,
+        description="Largest |base_y| (m) any episode reached; the slab's edge is at "
+        "half its width (None: evaluated before it was recorded).",
+    )
+    lateral_offset_at_goal_max: float | None = Field(
+        None, description="Largest |base_y| (m) at the end of an episode that reached the goal."
+    )
     links: dict[str, LinkRate] = Field(
         default_factory=dict, description="Per option (chain controllers): started, reached."
     )
@@ -56,6 +64,7 @@ class EpisodeOutcome(Payload):
     missed_links: int = Field(
         0, ge=0, description="Options that ran out of steps instead of reaching their end."
     )
+    lateral_offset_max: float | None = Field(None, description="Largest |base_y| (m) reached.")
 
 
 class ControllerEvaluation(Payload):
@@ -91,6 +100,8 @@ class Evaluation(Payload):
             "crossed_obstacle": "crossed_rate",
             "progress": "progress_mean",
             "falls": "fall_rate",
+            "lateral_offset": "lateral_offset_max",
+            "lateral_offset_at_goal": "lateral_offset_at_goal_max",
         }
         out: dict[str, Any] = {
             key: {name: self.rate(name, field) for name in self.controllers}

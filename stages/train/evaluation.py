@@ -60,6 +60,7 @@ def run_episode(
     span = max(config.goal_x - x0, 1e-6)
     far_face = config.obstacle.depth  # obstacle_dx_rear < -depth: rear axle past the box
     best_x, total, steps, reason, crossed = x0, 0.0, 0, None, False
+    lateral = abs(_raw(env, "base_y"))  # the slab's centre line is y = 0
     if frames is not None:
         frames.append(env.render())
     while steps < max_steps:
@@ -71,6 +72,7 @@ def run_episode(
         steps += 1
         total += float(reward)
         best_x = max(best_x, _raw(env, "base_x"))
+        lateral = max(lateral, abs(_raw(env, "base_y")))
         crossed = crossed or _raw(env, "obstacle_dx_rear") < -far_face
         if frames is not None:
             frames.append(env.render())
@@ -94,6 +96,8 @@ def run_episode(
         "crossed_obstacle": bool(crossed or success),
         "fell": reason in FAILURE_REASONS and "collision" not in str(reason),
         "collision": "collision" in str(reason),
+        "lateral_offset_max": lateral,
+        "lateral_offset_end": abs(_raw(env, "base_y")),
         "links": list(getattr(controller, "links", [])),
     }
 
@@ -112,6 +116,10 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "return_mean": float(np.mean([e["return"] for e in episodes])),
         "steps_mean": float(np.mean([e["steps"] for e in episodes])),
         "reasons": _count([str(e["reason"]) for e in episodes]),
+        "lateral_offset_max": max(e["lateral_offset_max"] for e in episodes),
+        "lateral_offset_at_goal_max": max(
+            (e["lateral_offset_end"] for e in episodes if e["success"]), default=None
+        ),
     }
     links: dict[str, list[bool]] = {}
     for e in episodes:

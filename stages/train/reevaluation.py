@@ -82,6 +82,7 @@ def _outcomes(episodes: list[dict[str, Any]]) -> list[EpisodeOutcome]:
             crossed_obstacle=e["crossed_obstacle"],
             fell=e["fell"],
             missed_links=sum(1 for link in e["links"] if not link["reached"]),
+            lateral_offset_max=e.get("lateral_offset_max"),
         )
         for e in episodes
     ]

@@ -210,3 +210,17 @@ def test_old_high_level_policies_without_the_missed_flag_still_load(cloned) -> N
     obs, _ = task_env.reset(seed=9)
     controller.reset(task_env)
     assert controller.act(obs, task_env) is not None  # the old observation layout is used
+
+
+def test_episodes_report_how_far_the_robot_strayed_from_the_slab_centre(cloned) -> None:
+    from stages.train.evaluation import run_episode, summarize
+
+    library, task_env, _, _ = cloned
+    episode = run_episode(task_env, ChainController(library), seed=3, max_steps=400)
+    y_end = abs(task_env.base.raw_features()[task_env.base.features["base_y"]])
+    assert episode["lateral_offset_end"] == pytest.approx(y_end)
+    assert episode["lateral_offset_max"] >= episode["lateral_offset_end"] >= 0.0
+    summary = summarize([episode, {**episode, "lateral_offset_max": 1.5, "success": False}])
+    assert summary["lateral_offset_max"] == 1.5
+    # only episodes that reached the goal count for the offset at the goal
+    assert summary["lateral_offset_at_goal_max"] == (y_end if episode["success"] else None)
