@@ -65,12 +65,12 @@ def _high_level_settings(variant: str, base: Any) -> Any:
 
 def _train_learned(variant: str, run: dict[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
     """The variant's high-level model, its settings, and what training it cost."""
-    from stages.train.high_level import SemiMdpEnv, train_high_level
-    from stages.train.high_level_imitation import semi_mdp_score, teacher_rollouts
+    from stages.train.high_level import SemiMdpEnv
+    from stages.train.high_level_imitation import fit_high_level
     from stages.train.option_env import StartStateEnv
 
     hl = _high_level_settings(variant, run["config"].high_level)
-    seeds, noise = run["seeds"], run["start_noise"]
+    noise = run["start_noise"]
 
     def semi(seed: int) -> SemiMdpEnv:
         task = StartStateEnv(run["env_config"], run["task_start"], noise, noise, seed=seed)
@@ -78,28 +78,8 @@ def _train_learned(variant: str, run: dict[str, Any]) -> tuple[Any, Any, dict[st
             task, run["library"], run["max_decisions"], hl.masking, hl.mask_ratio, run["max_steps"]
         )
 
-    env = semi(seeds.high_level_env())
-    teacher = None
-    info: dict[str, Any] = {}
-    if hl.imitation_episodes:
-        teacher = teacher_rollouts(env, seeds.high_level_imitation(hl.imitation_episodes), hl.gamma)
-        info["teacher_goals"] = teacher.goals
-        info["teacher_masked"] = teacher.masked
-    model, _curve, cloned = train_high_level(env, hl, seeds.high_level_training(), None, teacher)
-    steps = env.env_steps
-    if cloned is not None and hl.selection_episodes and hl.decisions:
-        judge = semi(seeds.high_level_selection_env())
-        chosen = seeds.high_level_selection(hl.selection_episodes)
-        tuned_weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
-        tuned = semi_mdp_score(judge, model, chosen)
-        model.policy.load_state_dict(cloned)
-        warm = semi_mdp_score(judge, model, chosen)
-        info["kept"] = "fine-tuned" if tuned >= warm else "cloned"
-        if info["kept"] == "fine-tuned":
-            model.policy.load_state_dict(tuned_weights)
-        steps += judge.env_steps
-    info["env_steps"] = steps
-    return model, hl, info
+    fit = fit_high_level(hl, run["seeds"], semi)
+    return fit.model, hl, {"env_steps": fit.env_steps, "kept": fit.kept, "notes": fit.notes}
 
 
 def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int) -> dict[str, Any]:

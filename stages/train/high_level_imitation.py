@@ -11,6 +11,7 @@ seeded episodes. Without the warm start the high level starts from a uniform pol
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -143,3 +144,60 @@ def semi_mdp_score(semi: Any, model: Any, seeds: list[int]) -> tuple[float, floa
         goals += int(bool(info.get("is_success")))
         total += episode_return
     return goals / max(len(seeds), 1), total / max(len(seeds), 1)
+
+
+@dataclass
+class HighLevelFit:
+    """What :func:`fit_high_level` produced."""
+
+    model: Any
+    curve: list[dict[str, float]]
+    env_steps: int  # teacher, PPO and selection episodes together: the training budget
+    notes: list[str]
+    kept: str | None = None  # "fine-tuned" or "cloned" when a selection ran
+
+
+def fit_high_level(
+    config: Any,
+    seeds: Any,
+    make_semi: Callable[[int], Any],
+    tensorboard_dir: str | None = None,
+) -> HighLevelFit:
+    """The learned high level: the warm start on the demo order (``config.imitation_*``),
+    MaskablePPO for ``config.decisions``, then the better of the two on selection episodes.
+
+    ``config`` is a :class:`~stages.train.config.HighLevelConfig`, ``seeds`` the run's
+    :class:`~stages.train.seeds.OptionsSeeds`, ``make_semi(env_seed)`` builds a SemiMdpEnv.
+    """
+    from stages.train.high_level import train_high_level
+
+    semi = make_semi(seeds.high_level_env())
+    teacher, notes = None, []
+    if config.imitation_episodes:
+        episodes = seeds.high_level_imitation(config.imitation_episodes)
+        teacher = teacher_rollouts(semi, episodes, config.gamma)
+        notes.append(
+            f"the demo order reached the goal in {teacher.goals}/{teacher.episodes} warm-start "
+            f"episodes ({len(teacher.actions)} decisions cloned, {teacher.masked} masked)"
+        )
+    model, curve, cloned = train_high_level(
+        semi, config, seeds.high_level_training(), tensorboard_dir, teacher
+    )
+    fit = HighLevelFit(model, curve, semi.env_steps, notes)
+    if cloned is not None and config.selection_episodes and config.decisions:
+        judge = make_semi(seeds.high_level_selection_env())
+        chosen = seeds.high_level_selection(config.selection_episodes)
+        tuned_weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
+        tuned = semi_mdp_score(judge, model, chosen)
+        model.policy.load_state_dict(cloned)
+        warm = semi_mdp_score(judge, model, chosen)
+        fit.kept = "fine-tuned" if tuned >= warm else "cloned"
+        if fit.kept == "fine-tuned":
+            model.policy.load_state_dict(tuned_weights)
+        fit.env_steps += judge.env_steps
+        notes.append(
+            f"kept the {fit.kept} policy (goal rate, return on {len(chosen)} selection "
+            f"episodes: fine-tuned {tuned[0]:.2f}, {tuned[1]:.1f}; cloned {warm[0]:.2f}, "
+            f"{warm[1]:.1f})"
+        )
+    return fit

@@ -105,45 +105,19 @@ def _semi_mdp(run: OptionsRun, hierarchy: _Hierarchy, env_seed: int) -> Any:
 
 
 def _train_high_level(run: OptionsRun, hierarchy: _Hierarchy) -> tuple[Any, list, int]:
-    """The high level: warm start on the demo order, MaskablePPO, and the better of the two
-    on selection episodes; returns (model, curve rows, env steps it used)."""
-    from stages.train.high_level import train_high_level
-    from stages.train.high_level_imitation import semi_mdp_score, teacher_rollouts
+    """The warm-started, fine-tuned and selected high level (stages.train.high_level_imitation);
+    returns (model, curve rows, env steps it used)."""
+    from stages.train.high_level_imitation import fit_high_level
 
-    hl = run.config.high_level
-    semi = _semi_mdp(run, hierarchy, run.seeds.high_level_env())
-    teacher = None
-    if hl.imitation_episodes:
-        teacher = teacher_rollouts(
-            semi, run.seeds.high_level_imitation(hl.imitation_episodes), hl.gamma
-        )
-        run.ctx.log(
-            f"train[options]: high level: the demo order reached the goal in {teacher.goals}/"
-            f"{teacher.episodes} warm-start episodes ({len(teacher.actions)} decisions cloned, "
-            f"{teacher.masked} masked)"
-        )
-    board = str(run.out_dir / "tensorboard")  # beside the options' runs
-    model, curve, cloned = train_high_level(
-        semi, hl, run.seeds.high_level_training(), board, teacher
+    fit = fit_high_level(
+        run.config.high_level,
+        run.seeds,
+        lambda env_seed: _semi_mdp(run, hierarchy, env_seed),
+        str(run.out_dir / "tensorboard"),  # beside the options' runs
     )
-    steps = semi.env_steps
-    if cloned is not None and hl.selection_episodes and hl.decisions:
-        judge = _semi_mdp(run, hierarchy, run.seeds.high_level_selection_env())
-        seeds = run.seeds.high_level_selection(hl.selection_episodes)
-        tuned_weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
-        tuned = semi_mdp_score(judge, model, seeds)
-        model.policy.load_state_dict(cloned)
-        warm = semi_mdp_score(judge, model, seeds)
-        keep = "fine-tuned" if tuned >= warm else "cloned"
-        if keep == "fine-tuned":
-            model.policy.load_state_dict(tuned_weights)
-        steps += judge.env_steps
-        run.ctx.log(
-            f"train[options]: high level: kept the {keep} policy (goal rate, return on "
-            f"{len(seeds)} selection episodes: fine-tuned {tuned[0]:.2f}, {tuned[1]:.1f}; "
-            f"cloned {warm[0]:.2f}, {warm[1]:.1f})"
-        )
-    return model, curve, steps
+    for note in fit.notes:
+        run.ctx.log(f"train[options]: high level: {note}")
+    return fit.model, fit.curve, fit.env_steps
 
 
 def _train_baseline(run: OptionsRun, budget: int) -> Any:
