@@ -170,7 +170,12 @@ class HighLevelConfig(BaseModel):
     learning_rate: float = Field(3e-4, gt=0)
     gamma: float = Field(0.99, gt=0, le=1)
     ent_coef: float = Field(0.01, ge=0)
-    masking: bool = Field(True, description="Mask options whose start states are far away.")
+    masking: bool = Field(
+        False,
+        description="Mask options whose start states are far away. Off by default: where a "
+        "link fell short the masks forbid the next option of the demo order (goal rate 0.56 "
+        "against 0.64 without, same options, 5 training seeds; benchmarks/high_level_variants).",
+    )
     mask_ratio: float = Field(
         2.0, ge=1, description="Options within this factor of the nearest start distance may start."
     )

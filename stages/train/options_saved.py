@@ -77,7 +77,12 @@ def load_option_controllers(
     from env.config import EnvConfig
     from env.features import feature_names
     from stages.train.evaluation import PolicyController
-    from stages.train.high_level import ChainController, LearnedController, OptionLibrary
+    from stages.train.high_level import (
+        ChainController,
+        LearnedController,
+        OptionLibrary,
+        takes_missed_flag,
+    )
 
     data = ctx.upstream(TrainData)
     if data.demo_id is None or not data.options:
@@ -99,8 +104,14 @@ def load_option_controllers(
         hl = config.high_level
         model = MaskablePPO.load(str(ctx.abs(artifacts["high_level"])), device="cpu")
         max_decisions = hl.max_decisions or 2 * len(entries)
+        masking = hl.masking
+        n_obs = len(feature_names(env_cfg))
+        if "masking" not in hl.model_fields_set and not takes_missed_flag(
+            model, n_obs, len(entries)
+        ):
+            masking = True  # trained before 2026-12-18, when masks were the default
         controllers["learned"] = LearnedController(
-            library, model, hl.masking, hl.mask_ratio, max_decisions, hold
+            library, model, masking, hl.mask_ratio, max_decisions, hold
         )
     if "ppo_policy" in artifacts:
         model = PPO.load(str(ctx.abs(artifacts["ppo_policy"])), device="cpu")
