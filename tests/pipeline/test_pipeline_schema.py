@@ -68,12 +68,12 @@ def test_every_shipped_manifest_validates(path: Path) -> None:
 EXPERIMENTS = sorted((REPO / "manifests" / "experiments").glob("*.json"))
 
 
-@pytest.mark.parametrize("path", MANIFESTS + EXPERIMENTS, ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path", [p for p in MANIFESTS + EXPERIMENTS if p.name != "schema.json"], ids=lambda p: p.name
+)
 def test_every_shipped_manifest_configures_what_its_stages_need(path: Path) -> None:
     """A stage whose upstream stage is not configured could never run (the HIRO and
     Option-Critic experiments once had only record and train)."""
-    if path.name == "schema.json":
-        pytest.skip("not a manifest")
     from pipeline.fingerprint import UPSTREAM
 
     manifest = load_manifest(path).manifest
