@@ -2,11 +2,13 @@
 
 Owns: rolling out the demonstration's option order (the tree's order: after option k comes
 k + 1) as a teacher in the semi-MDP, cloning it into the MaskablePPO policy (cross-entropy on
-the masked option distribution, then the critic fitted to the teacher's discounted returns,
-so that PPO's first updates start from sensible advantages), and the selection that keeps
-the fine-tuned policy only when it does at least as well as the cloned one on its own
-seeded episodes. Without the warm start the high level starts from a uniform policy over
-28 options and, on 256 decisions, learns almost nothing (goal rate 0.04 over five seeds).
+the unmasked option distribution, then the critic fitted to the teacher's discounted
+returns, so that PPO's first updates start from sensible advantages), the selection that
+keeps the fine-tuned policy only when it does at least as well as the cloned one on its own
+seeded episodes, and :func:`fit_high_level`, which does all three. Without the warm start the
+high level starts from a uniform policy over 28 options and, on 256 decisions, learned
+almost nothing (goal rate 0.04 over five training seeds; with it 0.64, the chain's rate:
+``benchmarks/high_level_variants.py``).
 """
 
 from __future__ import annotations
