@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -89,7 +88,7 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
     from stages.protocol import protocol_named
     from stages.train.config import EvaluationConfig
     from stages.train.evaluation import evaluate_controller
-    from stages.train.high_level import ChainController, LearnedController
+    from stages.train.high_level import ChainController, LearnedController, hold_after_steps
     from stages.train.options_backend import OptionsBackend
     from stages.train.options_saved import load_option_controllers
     from stages.train.reevaluation import ReevaluationSettings, evaluation_env, task_start
@@ -105,7 +104,7 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
     start = task_start(ctx)
     library = load_option_controllers(ctx, config, env_config)["chain"].runner.library
     env_cfg = EnvConfig.model_validate(env_config)
-    hold = 2 * math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 5
+    hold = hold_after_steps(env_cfg)
     backend = OptionsBackend(config)
     run = {
         "config": config,

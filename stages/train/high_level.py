@@ -11,6 +11,7 @@ live in :mod:`stages.train.chain_passes`.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -233,6 +234,12 @@ class _OptionSequence(ABC):
     @abstractmethod
     def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
         """The next option's index, or None when the sequence is over."""
+
+
+def hold_after_steps(env_config: EnvConfig) -> int:
+    """Steps to stand still after the last option: twice the env's goal hold, plus five (the
+    machine rolls to a stop first)."""
+    return 2 * math.ceil(env_config.goal_hold_s / env_config.control_dt) + 5
 
 
 class ChainController(_OptionSequence):

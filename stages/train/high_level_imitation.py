@@ -95,30 +95,28 @@ def clone_teacher(
     """
     import torch
 
-    from stages.train.sb3_utils import fit_value
+    from stages.train.sb3_utils import fit_value, is_critic, minibatch_fit
 
     policy = model.policy
     if len(data.actions) == 0:
         raise ValueError("the teacher made no decision: nothing to clone")
     obs = torch.as_tensor(data.observations, device=policy.device)
     actions = torch.as_tensor(data.actions, device=policy.device)
-    params = [p for name, p in policy.named_parameters() if "value" not in name]
-    optimiser = torch.optim.Adam(params, lr=learning_rate)
-    generator = torch.Generator().manual_seed(seed)
-    n, loss_value = len(obs), float("nan")
+    params = [p for name, p in policy.named_parameters() if not is_critic(name)]
+
+    def batch_loss(idx: torch.Tensor) -> torch.Tensor:
+        return -policy.get_distribution(obs[idx]).log_prob(actions[idx]).mean()
+
     policy.set_training_mode(True)
-    for _ in range(epochs):
-        order = torch.randperm(n, generator=generator)
-        total = 0.0
-        for start in range(0, n, batch_size):
-            idx = order[start : start + batch_size]
-            dist = policy.get_distribution(obs[idx])
-            loss = -dist.log_prob(actions[idx]).mean()
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            total += loss.item() * len(idx)
-        loss_value = total / n
+    loss_value = minibatch_fit(
+        params,
+        len(obs),
+        batch_loss,
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        seed=seed,
+    )
     policy.set_training_mode(False)
     fit_value(
         policy,

@@ -8,7 +8,6 @@ evaluated on the same seeded episodes from the reference demo's first state.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,14 +51,13 @@ class _Hierarchy:
 def _hierarchy(run: OptionsRun) -> _Hierarchy:
     from env.config import EnvConfig
     from env.features import feature_names
-    from stages.train.high_level import OptionLibrary
+    from stages.train.high_level import OptionLibrary, hold_after_steps
 
     env_config = run.env_config
     entries = option_entries(run.plan, env_config)
     env_cfg = EnvConfig.model_validate(env_config)
     library = OptionLibrary(entries, env_config, feature_names(env_cfg))
-    # after the last option: stand still for twice the env's goal hold (it rolls to a stop)
-    hold = 2 * math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 5
+    hold = hold_after_steps(env_cfg)
     max_steps = run.config.evaluation.max_steps or env_cfg.max_steps
     max_decisions = run.config.high_level.max_decisions or 2 * len(run.plan.options)
     return _Hierarchy(library, hold, max_steps, max_decisions)

@@ -10,7 +10,6 @@ missing or does not fit the env stops with a one-line error naming the option.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -81,6 +80,7 @@ def load_option_controllers(
         ChainController,
         LearnedController,
         OptionLibrary,
+        hold_after_steps,
         takes_missed_flag,
     )
 
@@ -93,8 +93,7 @@ def load_option_controllers(
     env_cfg = EnvConfig.model_validate(env_config)
     library = OptionLibrary(entries, env_config, feature_names(env_cfg))
     _check_fits(library, env_config)
-    # after the last option: stand still for twice the goal hold (it rolls to a stop first)
-    hold = 2 * math.ceil(env_cfg.goal_hold_s / env_cfg.control_dt) + 5
+    hold = hold_after_steps(env_cfg)
     chain = ChainController(library, hold, config.chain.retries)
     controllers: dict[str, Any] = {"chain": chain}
     artifacts = ctx.results["train"].artifacts

@@ -157,6 +157,36 @@ class StopAfterSteps(BaseCallback):
 # --------------------------------------------------------------------------- warm start
 
 
+def minibatch_fit(
+    params: list[Any],
+    n: int,
+    batch_loss: Any,
+    *,
+    epochs: int,
+    batch_size: int,
+    learning_rate: float,
+    seed: int,
+) -> float:
+    """Adam on ``params`` over shuffled minibatches of ``n`` samples; ``batch_loss(idx)`` is
+    the mean loss of those sample indices. Returns the last epoch's mean loss (the warm
+    starts' one training loop: behaviour cloning, the critic, the high level's clone)."""
+    optimiser = torch.optim.Adam(params, lr=learning_rate)
+    generator = torch.Generator().manual_seed(seed)
+    loss_value = float("nan")
+    for _ in range(epochs):
+        order = torch.randperm(n, generator=generator)
+        total = 0.0
+        for start in range(0, n, batch_size):
+            idx = order[start : start + batch_size]
+            loss = batch_loss(idx)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * len(idx)
+        loss_value = total / n
+    return loss_value
+
+
 def behaviour_clone(
     policy: Any,
     observations: np.ndarray,
@@ -181,25 +211,23 @@ def behaviour_clone(
             f"behaviour cloning needs matching, non-empty pairs: {len(obs)} vs {len(target)}"
         )
     params = [
-        p for name, p in policy.named_parameters() if not _is_critic(name) and name != "log_std"
+        p for name, p in policy.named_parameters() if not is_critic(name) and name != "log_std"
     ]
-    optimiser = torch.optim.Adam(params, lr=learning_rate)
-    generator = torch.Generator().manual_seed(seed)
-    n = len(obs)
-    loss_value = float("nan")
+
+    def batch_loss(idx: torch.Tensor) -> torch.Tensor:
+        mean = policy.get_distribution(obs[idx]).distribution.mean
+        return torch.mean((mean - target[idx]) ** 2)
+
     policy.set_training_mode(True)
-    for _ in range(epochs):
-        order = torch.randperm(n, generator=generator)
-        total = 0.0
-        for start in range(0, n, batch_size):
-            idx = order[start : start + batch_size]
-            mean = policy.get_distribution(obs[idx]).distribution.mean
-            loss = torch.mean((mean - target[idx]) ** 2)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            total += loss.item() * len(idx)
-        loss_value = total / n
+    loss_value = minibatch_fit(
+        params,
+        len(obs),
+        batch_loss,
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        seed=seed,
+    )
     policy.set_training_mode(False)
     if log_std is not None and hasattr(policy, "log_std"):
         with torch.no_grad():
@@ -224,27 +252,23 @@ def fit_value(
     """
     obs = torch.as_tensor(np.asarray(observations, dtype=np.float32), device=policy.device)
     target = torch.as_tensor(np.asarray(returns, dtype=np.float32), device=policy.device)
-    params = [p for name, p in policy.named_parameters() if _is_critic(name)]
-    optimiser = torch.optim.Adam(params, lr=learning_rate)
-    generator = torch.Generator().manual_seed(seed)
-    n = len(obs)
-    loss_value = float("nan")
-    for _ in range(epochs):
-        order = torch.randperm(n, generator=generator)
-        total = 0.0
-        for start in range(0, n, batch_size):
-            idx = order[start : start + batch_size]
-            value = policy.predict_values(obs[idx]).flatten()
-            loss = torch.mean((value - target[idx]) ** 2)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            total += loss.item() * len(idx)
-        loss_value = total / n
-    return loss_value
+    params = [p for name, p in policy.named_parameters() if is_critic(name)]
+
+    def batch_loss(idx: torch.Tensor) -> torch.Tensor:
+        return torch.mean((policy.predict_values(obs[idx]).flatten() - target[idx]) ** 2)
+
+    return minibatch_fit(
+        params,
+        len(obs),
+        batch_loss,
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        seed=seed,
+    )
 
 
-def _is_critic(parameter_name: str) -> bool:
+def is_critic(parameter_name: str) -> bool:
     return parameter_name.startswith(
         ("value_net", "mlp_extractor.value_net", "vf_features_extractor")
     )

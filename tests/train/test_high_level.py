@@ -31,6 +31,16 @@ BC_ONLY = {
 }
 
 
+def run_until_done(controller, task_env, seed: int) -> None:
+    """One episode of ``controller`` until it is done or the env ends it."""
+    obs, _ = task_env.reset(seed=seed)
+    controller.reset(task_env)
+    while (action := controller.act(obs, task_env)) is not None:
+        obs, _, terminated, truncated, _ = task_env.step(action)
+        if terminated or truncated:
+            break
+
+
 @pytest.fixture(scope="module")
 def cloned(tmp_path_factory):
     """Four options cloned from the scripted demo (no PPO: fast and close to the demo)."""
@@ -139,12 +149,7 @@ def test_learned_high_level_trains_and_picks_options(cloned) -> None:
     assert semi.env_steps > 0 and curve and all(np.isfinite(r["return"]) for r in curve)
     assert cloned is None  # no teacher given: no warm start
     controller = LearnedController(library, model, masking=True, mask_ratio=1.5, max_decisions=6)
-    obs, _ = task_env.reset(seed=9)
-    controller.reset(task_env)
-    while (action := controller.act(obs, task_env)) is not None:
-        obs, _, terminated, truncated, _ = task_env.step(action)
-        if terminated or truncated:
-            break
+    run_until_done(controller, task_env, seed=9)
     assert 1 <= controller.decisions <= 6
     assert controller.links[0]["option"] == "1"  # only option 1 may start at the task start
 
@@ -188,12 +193,7 @@ def test_the_warm_start_clones_the_demo_order_into_the_learned_high_level(cloned
     model, curve, cloned_weights = train_high_level(semi, config, seed=0, teacher=teacher)
     assert curve == [] and cloned_weights is not None  # no fine-tuning: the clone itself
     controller = LearnedController(library, model, masking=False, mask_ratio=1.5, max_decisions=6)
-    obs, _ = task_env.reset(seed=9)
-    controller.reset(task_env)
-    while (action := controller.act(obs, task_env)) is not None:
-        obs, _, terminated, truncated, _ = task_env.step(action)
-        if terminated or truncated:
-            break
+    run_until_done(controller, task_env, seed=9)
     # a uniform policy over four options would give this order with probability 1/256
     assert [link["option"] for link in controller.links][:4] == ["1", "2", "3", "4"]
 
