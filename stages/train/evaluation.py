@@ -45,6 +45,11 @@ def _raw(env: StartStateEnv, name: str) -> float:
     return float(env.base.raw_features()[env.base.features[name]])
 
 
+def _raws(env: StartStateEnv, *names: str) -> list[float]:
+    raw = env.base.raw_features()
+    return [float(raw[env.base.features[name]]) for name in names]
+
+
 def run_episode(
     env: StartStateEnv,
     controller: Any,
@@ -71,9 +76,9 @@ def run_episode(
         obs, reward, terminated, truncated, info = env.step(action)
         steps += 1
         total += float(reward)
-        best_x = max(best_x, _raw(env, "base_x"))
-        lateral = max(lateral, abs(_raw(env, "base_y")))
-        crossed = crossed or _raw(env, "obstacle_dx_rear") < -far_face
+        x, y, dx_rear = _raws(env, "base_x", "base_y", "obstacle_dx_rear")  # one feature pass
+        best_x, lateral = max(best_x, x), max(lateral, abs(y))
+        crossed = crossed or dx_rear < -far_face
         if frames is not None:
             frames.append(env.render())
         if terminated or truncated:
