@@ -313,9 +313,13 @@ def child_config(spec: SweepSpec, child: SweepChild) -> dict[str, Any]:
 
 def shared_config(spec: SweepSpec, group: str) -> dict[str, Any]:
     """The manifest of one shared group (``shared/<group>.json``, files in ``shared/<group>/``):
-    a member's config with only the group's stages."""
+    a member's config with only the group's stages, on the base manifest's runner (a sweep
+    that varies ``runner`` shares the stages before the one it measures, and these must not
+    run on whichever runner the first member happens to have)."""
     member = next(c for c in spec.children if c.shared == group)
     config = child_config(spec, member)
+    if "runner" in spec.base_config:
+        config["runner"] = spec.base_config["runner"]
     stages = config.get("stages") or {}
     config["stages"] = {s: v for s, v in stages.items() if s in spec.groups[group]}
     config["name"] = f"{spec.base_config['name']}-{group}"[:100]

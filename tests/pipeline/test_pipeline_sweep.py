@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.compare import compare_sources, statistics
 from pipeline.store import load_manifest
-from pipeline.sweep import parse_seeds, parse_set, plan_sweep
+from pipeline.sweep import parse_seeds, parse_set, plan_sweep, shared_config
 from pipeline.sweep_run import write_sweep
 from stages.base import StageError
 
@@ -66,6 +66,10 @@ def test_a_plan_has_complete_children_and_shares_the_stages_before_the_varied_on
     # children that differ only in their runner share every stage but the last
     workers = plan_sweep(base, tmp_path / "s5", [0], "train", [parse_set("runner.workers=1,2")])
     assert list(workers.groups.values()) == [["record", "segment", "annotate", "reward"]]
+    assert workers.children[0].settings == {"runner.workers": 1}
+    (group,) = workers.groups
+    # the shared stages run on the base manifest's runner, not the first child's
+    assert shared_config(workers, group)["runner"] == manifest_dict()["runner"]
 
 
 @pytest.mark.parametrize(
