@@ -3,7 +3,8 @@
 The record stage's NPZ holds ``states`` (one full MuJoCo state per control step, what
 ``ArterEnv.reset(options={"state": s})`` restores); a rollout resets to ``states[start]``,
 applies an action sequence and returns the raw named features (``env.raw_features()``,
-the CSV log's columns) of every state visited.
+the CSV log's columns) of every state visited. A rollout whose simulation diverges stops the
+stage with one line naming the physics settings: no reward is validated against it.
 """
 
 from __future__ import annotations
@@ -67,7 +68,18 @@ class EnvRollouts:
         self.env.reset(options={"state": self.states[start]})
         frames = [np.asarray(self.env.raw_features(), dtype=np.float64).copy()]
         for action in actions:
-            _, _, terminated, truncated, _ = self.env.step(action)
+            _, _, terminated, truncated, info = self.env.step(action)
+            if info.get("diverged"):
+                from env.physics import divergence_message
+
+                config = self.env.config
+                raise StageError(
+                    divergence_message(
+                        f"reward: validation rollout from step {start}",
+                        config.physics_dt,
+                        config.physics,
+                    )
+                )
             frames.append(np.asarray(self.env.raw_features(), dtype=np.float64).copy())
             if terminated or truncated:
                 break

@@ -36,7 +36,7 @@ def split_scope(
     """(demos whose leaves the LLM rewards, the others)."""
     if config.scope == "all":
         return tasks, []
-    from stages.train.demos import reference_demo  # the train stage's own choice
+    from stages.reference_demo import reference_demo  # the train stage's own choice
 
     reference = reference_demo(ctx, config.demo_id).demo_id
     return [t for t in tasks if t.demo_id == reference], [

@@ -1,13 +1,13 @@
-"""The demonstrations as the train stage sees them: which demo is the reference, its tree,
-and the arrays of its NPZ.
+"""The demonstrations as the train stage sees them: the reference demo's tree and the arrays
+of its NPZ (which demo is the reference: :mod:`stages.reference_demo`, shared with the
+reward stage).
 
-Owns: choosing the reference demonstration (:func:`reference_demo`: a named one, else the
-first success at the env's obstacle height), its predicted segment tree
-(:func:`reference_tree`), loading a demo's full MuJoCo states, commands and features
-(:func:`load_demo_arrays`, :func:`load_demo_states`) with one-line errors when the file
-does not fit the manifest's env, and the other successful demos with the reference's spans
-carried onto them by time warping (:func:`aligned_demos`). Every train backend that starts
-episodes from a demonstration reads it through here.
+Owns: the reference demonstration's predicted segment tree (:func:`reference_tree`),
+loading a demo's full MuJoCo states, commands and features (:func:`load_demo_arrays`,
+:func:`load_demo_states`) with one-line errors when the file does not fit the manifest's
+env, and the other successful demos with the reference's spans carried onto them by time
+warping (:func:`aligned_demos`). Every train backend that starts episodes from a
+demonstration reads it through here.
 """
 
 from __future__ import annotations
@@ -18,10 +18,8 @@ from typing import Any
 import numpy as np
 
 from stages.base import StageContext, StageError
+from stages.reference_demo import same_height
 from stages.types import DemoRecord, RecordData, SegmentData, SegmentNode
-
-#: Two obstacle heights within this (m) are the same box.
-HEIGHT_TOLERANCE = 1e-6
 
 
 @dataclass
@@ -33,41 +31,6 @@ class DemoArrays:
     observations: np.ndarray  # (T+1, obs) normalized features
     features: np.ndarray  # (T+1, obs) raw features
     demo_id: str = ""
-
-
-def _same_height(demo: DemoRecord, height: float) -> bool:
-    return abs(float(demo.obstacle_height) - height) <= HEIGHT_TOLERANCE
-
-
-def reference_demo(ctx: StageContext, demo_id: str | None) -> DemoRecord:
-    """The chosen demo's record (default: the first successful one at the env's height).
-
-    Its saved states are replayed in the manifest's env, so the demo must have been recorded
-    with the same obstacle: a state from a 1.2 m sweep demo would put the robot against a
-    box that is not there.
-    """
-    demos = ctx.upstream(RecordData).demos
-    height = float(ctx.env_config.obstacle.height)
-    if demo_id is not None:
-        for demo in demos:
-            if demo.demo_id == demo_id:
-                if not _same_height(demo, height):
-                    raise StageError(
-                        f"train: demo {demo_id} was recorded at obstacle height "
-                        f"{demo.obstacle_height} m, the env's is {height} m"
-                    )
-                return demo
-        raise StageError(
-            f"train: demo_id {demo_id!r} is not among the recorded demos "
-            f"({', '.join(d.demo_id for d in demos) or 'none'})"
-        )
-    for demo in demos:
-        if demo.success and _same_height(demo, height):
-            return demo
-    raise StageError(
-        f"train: no successful demonstration at the env's obstacle height ({height} m) "
-        "in results.record; set demo_id or record again"
-    )
 
 
 def reference_tree(ctx: StageContext, demo_id: str) -> SegmentNode:
@@ -133,7 +96,7 @@ def aligned_demos(
     for demo in ctx.upstream(RecordData).demos:
         if demo.demo_id == reference.demo_id or not demo.success:
             continue
-        if not _same_height(demo, height):
+        if not same_height(demo, height):
             continue
         arrays = load_demo_arrays(ctx, demo, base_env)
         spans_there = align_demo(reference.features, arrays.features, base_env.feature_names, spans)

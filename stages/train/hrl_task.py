@@ -22,7 +22,8 @@ def task_start_states(ctx: Any, config: Any) -> np.ndarray | None:
     """None (the env's own reset) or the reference demo's first state, as the ppo backend."""
     if config.start == "env":
         return None
-    from stages.train.demos import load_demo_states, reference_demo
+    from stages.reference_demo import reference_demo
+    from stages.train.demos import load_demo_states
 
     return load_demo_states(ctx, reference_demo(ctx, config.demo_id))[:1]
 

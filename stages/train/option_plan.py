@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 
 from stages.base import StageContext, StageError
+from stages.reference_demo import reference_demo
 from stages.train.config import OptionsTrainConfig
 from stages.train.demos import (
     DemoArrays,
     aligned_demos,
     load_demo_arrays,
-    reference_demo,
     reference_tree,
 )
 from stages.train.option_env import OptionSpec, active_joints_mask, posture_targets

@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 
 from stages.base import StageContext, StageError, StageOutput
+from stages.reference_demo import reference_demo
 from stages.seeding import stream_seed, stream_seeds
 from stages.train.config import PpoHyperparams, PpoTrainConfig
-from stages.train.demos import load_demo_states, reference_demo
+from stages.train.demos import load_demo_states
 from stages.types import TrainData
 
 CURVE_FILE = "curve.json"  # beside the checkpoints: the episode curve up to the last one

@@ -62,7 +62,7 @@ def task_start(ctx: StageContext) -> np.ndarray:
     demo_id = ctx.upstream(TrainData).demo_id
     demos = ctx.upstream(RecordData).demos
     if demo_id is None:  # flat backends: the first success at the env's box, as they train
-        from stages.train.demos import reference_demo
+        from stages.reference_demo import reference_demo
 
         return load_demo_states(ctx, reference_demo(ctx, None))[:1]
     match = [d for d in demos if d.demo_id == demo_id]

@@ -9,6 +9,7 @@ import pytest
 
 from env.arter_env import ArterEnv
 from env.config import EnvConfig
+from stages.base import StageError
 from stages.reward.config import DemoRewardConfig, ValidationSettings
 from stages.reward.derive import derive_reward, segment_frames
 from stages.reward.env_rollouts import EnvRollouts, load_states
@@ -52,6 +53,19 @@ def test_rollouts_start_from_the_saved_state_in_the_demos_own_scene(drive_demo):
         # rest that is the motion of one 10 ms substep, ~1e-8 m
         np.testing.assert_allclose(hold[0], frames[4], atol=1e-7)
         assert hold.shape == (6, frames.shape[1])
+    finally:
+        source.close()
+
+
+def test_a_diverged_rollout_stops_the_stage_naming_the_physics_settings(drive_demo, monkeypatch):
+    _, npz, _ = drive_demo
+    source = EnvRollouts.from_npz(EnvConfig(), npz)
+    try:
+        zeros = np.zeros((3, source.action_dim), dtype=np.float32)
+        assert len(source.rollout(4, zeros)) == 4  # a sound rollout passes
+        monkeypatch.setattr(ArterEnv, "_diverged", lambda self: True)
+        with pytest.raises(StageError, match=r"^reward: validation rollout from step 4: the "):
+            source.rollout(4, zeros)
     finally:
         source.close()
 
