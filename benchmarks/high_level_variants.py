@@ -145,6 +145,7 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
             "missed_some": sum(map(_missed_some, episodes_out)),
             "goal_when_missed": _goal_when_missed(episodes_out),
             "failures": _failures(episodes_out),
+            "links": summary.get("links", {}),
             "seconds": round(time.perf_counter() - started, 1),
             **info,
         }

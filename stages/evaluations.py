@@ -18,11 +18,27 @@ from pydantic import Field
 from stages.types import ArtifactPath, Payload
 
 
+class GateMiss(Payload):
+    """One termination gate that runs of an option missed (they ran into the step limit)."""
+
+    runs: int = Field(ge=1, description="Runs of the option that ended without this gate.")
+    shortfall_median: float = Field(
+        description="Median over those runs of how far the gate stayed from holding at its "
+        "best, in the feature's units (m, rad, ...)."
+    )
+
+
 class LinkRate(Payload):
     """One option's link along the chain: how often it started, the share that reached."""
 
     started: int = Field(ge=0)
     reached: float = Field(ge=0, le=1)
+    missed_gates: dict[str, GateMiss] = Field(
+        default_factory=dict,
+        description="Per gate of the termination (a comparison such as 'q_boom > 0.41') that "
+        "unterminated runs missed; empty when every run reached, or evaluated before this "
+        "was recorded.",
+    )
 
 
 class EpisodeSummary(Payload):

@@ -11,6 +11,12 @@ and reversed to find the conjunction (seen in chain replays).
 The gates are the top-level ``and`` operands, each compiled by the safe expression compiler
 (:mod:`stages.reward.expression`); the latch lives here, not in the expression language,
 because it is state over an option's run.
+
+A gate that is one comparison (``a > b``, ``a < b``, also ``>=`` and ``<=``) is evaluated as
+its *margin* (``a - b``, or ``b - a``), which is positive exactly where the comparison holds;
+the best margin of each gate over the run is kept, so a run that ends unterminated can say
+which gates it missed and by how much (:meth:`Termination.shortfalls`), in the feature's
+units. This is what sizes tolerances against what the servos really reach.
 """
 
 from __future__ import annotations
@@ -21,6 +27,27 @@ from collections.abc import Sequence
 import numpy as np
 
 from stages.reward.expression import CompiledExpression, compile_expression, parse_expression
+
+_MARGINS: dict[type[ast.cmpop], tuple[bool, bool]] = {
+    # comparison -> (margin is left - right, the comparison holds at a zero margin)
+    ast.Gt: (True, False),
+    ast.GtE: (True, True),
+    ast.Lt: (False, False),
+    ast.LtE: (False, True),
+}
+
+
+def margin_text(gate: str) -> tuple[str, bool] | None:
+    """``(margin expression, holds at zero)`` of a single-comparison gate, else None."""
+    body = parse_expression(gate).body
+    if not (isinstance(body, ast.Compare) and len(body.ops) == 1):
+        return None
+    rule = _MARGINS.get(type(body.ops[0]))
+    if rule is None:
+        return None
+    left, right = ast.unparse(body.left), ast.unparse(body.comparators[0])
+    first, second = (left, right) if rule[0] else (right, left)
+    return f"({first}) - ({second})", rule[1]
 
 
 def gate_texts(text: str) -> list[str]:
@@ -50,27 +77,56 @@ class Termination:
     ) -> None:
         self.latched = latched
         self.expression: CompiledExpression = compile_expression(text, feature_names, groups)
+        self.gate_texts = gate_texts(text) if latched else [text.strip()]
         self.gates = (
-            [compile_expression(g, feature_names, groups) for g in gate_texts(text)]
+            [compile_expression(g, feature_names, groups) for g in self.gate_texts]
             if latched
             else [self.expression]
         )
+        # a comparison gate runs as its margin (see the module docstring): same verdict
+        self._margins: list[tuple[CompiledExpression, bool] | None] = []
+        for gate in self.gate_texts if latched else []:
+            margin = margin_text(gate)
+            self._margins.append(
+                None
+                if margin is None
+                else (compile_expression(margin[0], feature_names, groups), margin[1])
+            )
         self._hit = np.zeros(len(self.gates), dtype=bool)
+        self._best = np.full(len(self.gates), -np.inf)
 
     def holds(self, raw: np.ndarray, prev: np.ndarray | None = None) -> bool:
         return bool(self.expression(raw, prev) > 0.5)
 
     def reset(self) -> None:
         self._hit[:] = False
+        self._best[:] = -np.inf
 
     def step(self, raw: np.ndarray, prev: np.ndarray | None = None) -> bool:
         """Has the run terminated at ``raw`` (with every earlier state of the run seen)?"""
         if not self.latched:
             return self.holds(raw, prev)
         for i, gate in enumerate(self.gates):
-            if not self._hit[i]:
+            if self._hit[i]:
+                continue
+            margin = self._margins[i]
+            if margin is None:
                 self._hit[i] = gate(raw, prev) > 0.5
+                continue
+            value = float(margin[0](raw, prev))
+            self._best[i] = max(self._best[i], value)
+            self._hit[i] = value > 0 or (margin[1] and value == 0)
         return bool(self._hit.all())
+
+    def shortfalls(self) -> dict[str, float | None]:
+        """The gates of this run not reached yet: by how much each fell short at its best
+        (feature units; None for a gate that is no single comparison or was never seen)."""
+        out: dict[str, float | None] = {}
+        for i, text in enumerate(self.gate_texts):
+            if self.latched and not self._hit[i]:
+                best = self._best[i]
+                out[text] = round(-float(best), 4) if np.isfinite(best) else None
+        return out
 
     def __call__(self, frames: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
         if not self.latched:

@@ -127,13 +127,24 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         ),
     }
     links: dict[str, list[bool]] = {}
+    shortfalls: dict[str, dict[str, list[float]]] = {}
     for e in episodes:
         for link in e["links"]:
             links.setdefault(link["option"], []).append(bool(link["reached"]))
+            for gate, short in (link.get("short_of") or {}).items():
+                if short is not None:
+                    shortfalls.setdefault(link["option"], {}).setdefault(gate, []).append(short)
     if links:
         summary["links"] = {
             k: {"started": len(v), "reached": float(np.mean(v))} for k, v in links.items()
         }
+        for k, gates in shortfalls.items():
+            # a link that ran into its step limit: per gate it missed, how often and by how
+            # much (median of each run's best shortfall, in the feature's units)
+            summary["links"][k]["missed_gates"] = {
+                gate: {"runs": len(v), "shortfall_median": round(float(np.median(v)), 4)}
+                for gate, v in sorted(gates.items(), key=lambda kv: -len(kv[1]))
+            }
     return summary
 
 

@@ -149,14 +149,15 @@ class _OptionRunner:
         return False
 
     def _close(self, reached: bool) -> None:
-        self.links.append(
-            {
-                "option": self.library.entries[self.current].node_id,
-                "index": self.current,
-                "reached": reached,
-                "steps": self._steps,
-            }
-        )
+        link: dict[str, Any] = {
+            "option": self.library.entries[self.current].node_id,
+            "index": self.current,
+            "reached": reached,
+            "steps": self._steps,
+        }
+        if not reached:  # which gates the run missed, and by how much at best
+            link["short_of"] = self.library.terminations[self.current].shortfalls()
+        self.links.append(link)
         self.current = None
 
     def start(self, k: int) -> None:

@@ -54,3 +54,35 @@ def test_plain_and_latched_agree_on_a_single_condition():
     plain, latched = make("base_x > 4.7", False), make("base_x > 4.7", True)
     assert list(plain(run)) == [0, 1, 0]
     assert list(latched(run)) == [0, 1, 1]  # latched: once passed, done
+
+
+def test_an_unreached_gate_reports_its_best_shortfall():
+    # the chassis gets to 4.66 m at best (0.04 short of 4.7); the shovel dips below 1.37
+    run = frames_of([4.0, 4.66, 4.6], [2.1, 1.30, 2.1])
+    latched = make("base_x > 4.7 and shovel_h < 1.37 and abs(shovel_h - 1) < 0.5", True)
+    assert [latched.step(run[i], run[i - 1]) for i in range(1, len(run))] == [False, False]
+    assert latched.shortfalls() == {"base_x > 4.7": 0.04}
+    latched.reset()
+    assert latched.shortfalls() == {
+        "base_x > 4.7": None,
+        "shovel_h < 1.37": None,
+        "abs(shovel_h - 1) < 0.5": None,
+    }
+
+
+@pytest.mark.parametrize(
+    ("text", "x", "holds"),
+    [
+        ("base_x > 4.7", 4.7, False),
+        ("base_x >= 4.7", 4.7, True),
+        ("base_x < 4.7", 4.7, False),
+        ("base_x <= 4.7", 4.7, True),
+        ("4.7 < base_x", 4.8, True),
+        ("base_x > 4.7 or shovel_h < 0", 4.8, True),  # no single comparison: the plain verdict
+    ],
+)
+def test_a_gate_run_as_its_margin_gives_the_comparisons_verdict(text, x, holds):
+    latched = make(f"{text} and shovel_h < 5", True)
+    frame = frames_of([x], [0])[0]
+    assert latched.step(frame, frame) == holds
+    assert latched.holds(frame) == holds

@@ -224,3 +224,33 @@ def test_episodes_report_how_far_the_robot_strayed_from_the_slab_centre(cloned) 
     assert summary["lateral_offset_max"] == 1.5
     # only episodes that reached the goal count for the offset at the goal
     assert summary["lateral_offset_at_goal_max"] == (y_end if episode["success"] else None)
+
+
+def test_a_link_that_runs_out_of_steps_says_which_gate_it_missed_and_by_how_much(
+    cloned,
+) -> None:
+    import copy
+
+    from env.features import feature_groups
+    from stages.reward.termination import Termination
+    from stages.train.evaluation import run_episode, summarize
+
+    library, task_env, _, _ = cloned
+    unreachable = copy.copy(library)  # the fixture's library stays as it is
+    unreachable.terminations = list(library.terminations)
+    gates = "q_boom > 40 and base_x > -100"  # the boom never gets to 40 rad
+    unreachable.terminations[1] = Termination(
+        gates,
+        list(library.terminations[1].expression.feature_names),
+        feature_groups(),
+        latched=True,
+    )
+    episode = run_episode(task_env, ChainController(unreachable), seed=3, max_steps=400)
+    link = episode["links"][1]
+    assert not link["reached"] and link["steps"] == unreachable.entries[1].step_limit
+    boom_best = 40 - link["short_of"]["q_boom > 40"]
+    assert set(link["short_of"]) == {"q_boom > 40"} and -2 < boom_best < 2
+    missed = summarize([episode, episode])["links"][link["option"]]["missed_gates"]
+    assert missed == {
+        "q_boom > 40": {"runs": 2, "shortfall_median": link["short_of"]["q_boom > 40"]}
+    }
