@@ -7,6 +7,10 @@ manifest's pinned protocol:
 
 - ``chain``: the fixed chain (the tree's order), as the train stage evaluates it;
 - ``chain_retry``: the chain that reruns an option once when it missed its termination;
+- ``chain_stall5`` / ``chain_stall10``: the chain that ends an option early once it has come
+  no closer to its unreached gates for 5 / 10 steps (1 / 2 s);
+- ``chain_limit0.75`` / ``chain_limit1.5``: the chain with every option's step limit scaled
+  (at evaluation only; the options were trained with their own limits);
 - ``learned_scratch``: the learned high level as trained before the warm start existed
   (MaskablePPO from a uniform policy, 256 decisions, masks);
 - ``learned_clone``: the warm start alone: the demo order cloned (16 episodes), no masks;
@@ -34,6 +38,10 @@ from typing import Any
 VARIANTS = (
     "chain",
     "chain_retry",
+    "chain_stall5",
+    "chain_stall10",
+    "chain_limit0.75",
+    "chain_limit1.5",
     "learned_scratch",
     "learned_clone",
     "learned_tuned",
@@ -88,7 +96,7 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
     from stages.protocol import protocol_named
     from stages.train.config import EvaluationConfig
     from stages.train.evaluation import evaluate_controller
-    from stages.train.high_level import ChainController, LearnedController, hold_after_steps
+    from stages.train.high_level import LearnedController, hold_after_steps
     from stages.train.options_backend import OptionsBackend
     from stages.train.options_saved import load_option_controllers
     from stages.train.reevaluation import ReevaluationSettings, evaluation_env, task_start
@@ -127,7 +135,7 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
         started = time.perf_counter()
         info: dict[str, Any] = {}
         if variant.startswith("chain"):
-            controller: Any = ChainController(library, hold, retries=int(variant == "chain_retry"))
+            controller: Any = _chain_variant(variant, library, hold)
         else:
             model, hl, info = _train_learned(variant, run)
             controller = LearnedController(
@@ -150,6 +158,28 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
             **info,
         }
     return out
+
+
+def _chain_variant(variant: str, library: Any, hold: int) -> Any:
+    """The chain controller a ``chain*`` variant names."""
+    import copy
+    import dataclasses
+
+    from stages.train.high_level import ChainController
+
+    if variant.startswith("chain_stall"):
+        return ChainController(
+            library, hold, stall_patience=int(variant.removeprefix("chain_stall"))
+        )
+    if variant.startswith("chain_limit"):
+        factor = float(variant.removeprefix("chain_limit"))
+        scaled = copy.copy(library)
+        scaled.entries = [
+            dataclasses.replace(e, step_limit=max(1, round(factor * e.step_limit)))
+            for e in library.entries
+        ]
+        return ChainController(scaled, hold)
+    return ChainController(library, hold, retries=int(variant == "chain_retry"))
 
 
 def _missed_some(episode: dict[str, Any]) -> bool:

@@ -16,7 +16,10 @@ A gate that is one comparison (``a > b``, ``a < b``, also ``>=`` and ``<=``) is 
 its *margin* (``a - b``, or ``b - a``), which is positive exactly where the comparison holds;
 the best margin of each gate over the run is kept, so a run that ends unterminated can say
 which gates it missed and by how much (:meth:`Termination.shortfalls`), in the feature's
-units. This is what sizes tolerances against what the servos really reach.
+units. This is what sizes tolerances against what the servos really reach. The same margins
+say when a run has stalled: :attr:`Termination.steps_without_progress` counts the steps since
+some unreached gate last came :data:`STALL_PROGRESS` closer (a gate that is no comparison
+counts as progressing, since nothing says otherwise).
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from stages.reward.expression import CompiledExpression, compile_expression, parse_expression
+
+#: A gate's margin must grow by this much (m or rad) to count as progress towards it.
+STALL_PROGRESS = 1e-3
 
 _MARGINS: dict[type[ast.cmpop], tuple[bool, bool]] = {
     # comparison -> (margin is left - right, the comparison holds at a zero margin)
@@ -94,6 +100,8 @@ class Termination:
             )
         self._hit = np.zeros(len(self.gates), dtype=bool)
         self._best = np.full(len(self.gates), -np.inf)
+        self._progress_mark = np.full(len(self.gates), -np.inf)
+        self.steps_without_progress = 0
 
     def holds(self, raw: np.ndarray, prev: np.ndarray | None = None) -> bool:
         return bool(self.expression(raw, prev) > 0.5)
@@ -101,21 +109,29 @@ class Termination:
     def reset(self) -> None:
         self._hit[:] = False
         self._best[:] = -np.inf
+        self._progress_mark[:] = -np.inf
+        self.steps_without_progress = 0
 
     def step(self, raw: np.ndarray, prev: np.ndarray | None = None) -> bool:
         """Has the run terminated at ``raw`` (with every earlier state of the run seen)?"""
         if not self.latched:
             return self.holds(raw, prev)
+        progressed = False
         for i, gate in enumerate(self.gates):
             if self._hit[i]:
                 continue
             margin = self._margins[i]
             if margin is None:
                 self._hit[i] = gate(raw, prev) > 0.5
+                progressed = True
                 continue
             value = float(margin[0](raw, prev))
             self._best[i] = max(self._best[i], value)
+            if value > self._progress_mark[i] + STALL_PROGRESS:
+                self._progress_mark[i] = value
+                progressed = True
             self._hit[i] = value > 0 or (margin[1] and value == 0)
+        self.steps_without_progress = 0 if progressed else self.steps_without_progress + 1
         return bool(self._hit.all())
 
     def shortfalls(self) -> dict[str, float | None]:

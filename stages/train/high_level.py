@@ -90,6 +90,11 @@ class OptionLibrary:
         """Has option ``k``'s current run terminated at this state (latched gates kept)?"""
         return self.terminations[k].step(raw, prev_raw)
 
+    def run_stalled(self, k: int, patience: int) -> bool:
+        """Has option ``k``'s current run come no closer to any unreached gate for
+        ``patience`` steps (0: never stalls)?"""
+        return patience > 0 and self.terminations[k].steps_without_progress >= patience
+
     def start_distances(self, obs: np.ndarray) -> np.ndarray:
         """RMS distance (normalized units) from ``obs`` to each option's nearest start state."""
         out = np.empty(len(self.entries))
@@ -116,8 +121,9 @@ class OptionLibrary:
 class _OptionRunner:
     """Shared bookkeeping of "which option runs, since when, did it end" for controllers."""
 
-    def __init__(self, library: OptionLibrary) -> None:
+    def __init__(self, library: OptionLibrary, stall_patience: int = 0) -> None:
         self.library = library
+        self.stall_patience = stall_patience
         self.links: list[dict[str, Any]] = []
         self.current: int | None = None
         self._steps = 0
@@ -146,15 +152,20 @@ class _OptionRunner:
         if self._steps >= self.library.entries[k].step_limit:
             self._close(False)
             return True
+        if self._steps > 0 and self.library.run_stalled(k, self.stall_patience):
+            self._close(False, stalled=True)
+            return True
         return False
 
-    def _close(self, reached: bool) -> None:
+    def _close(self, reached: bool, stalled: bool = False) -> None:
         link: dict[str, Any] = {
             "option": self.library.entries[self.current].node_id,
             "index": self.current,
             "reached": reached,
             "steps": self._steps,
         }
+        if stalled:
+            link["stalled"] = True
         if not reached:  # which gates the run missed, and by how much at best
             link["short_of"] = self.library.terminations[self.current].shortfalls()
         self.links.append(link)
@@ -197,8 +208,10 @@ class _OptionSequence(ABC):
 
     name = ""
 
-    def __init__(self, library: OptionLibrary, hold_after: int = 0) -> None:
-        self.runner = _OptionRunner(library)
+    def __init__(
+        self, library: OptionLibrary, hold_after: int = 0, stall_patience: int = 0
+    ) -> None:
+        self.runner = _OptionRunner(library, stall_patience)
         self.done = False
         self.hold_after = hold_after
         self._held = 0
@@ -253,8 +266,14 @@ class ChainController(_OptionSequence):
 
     name = "chain"
 
-    def __init__(self, library: OptionLibrary, hold_after: int = 0, retries: int = 0) -> None:
-        super().__init__(library, hold_after)
+    def __init__(
+        self,
+        library: OptionLibrary,
+        hold_after: int = 0,
+        retries: int = 0,
+        stall_patience: int = 0,
+    ) -> None:
+        super().__init__(library, hold_after, stall_patience)
         self.next_index = 0
         self.retries = retries
         self._retried = 0

@@ -86,3 +86,17 @@ def test_a_gate_run_as_its_margin_gives_the_comparisons_verdict(text, x, holds):
     frame = frames_of([x], [0])[0]
     assert latched.step(frame, frame) == holds
     assert latched.holds(frame) == holds
+
+
+def test_a_run_that_comes_no_closer_to_its_gates_counts_as_stalled():
+    # the chassis creeps up to 4.5 m, then sits there; the shovel gate is reached at once
+    xs = [4.0, 4.2, 4.4, 4.5, 4.5005, 4.5, 4.5]
+    run = frames_of(xs, [1.0] * len(xs))
+    latched = make("base_x > 4.7 and shovel_h < 1.37", True)
+    counts = []
+    for i in range(1, len(run)):
+        latched.step(run[i], run[i - 1])
+        counts.append(latched.steps_without_progress)
+    assert counts == [0, 0, 0, 1, 2, 3]  # half a millimetre is no progress
+    latched.reset()
+    assert latched.steps_without_progress == 0

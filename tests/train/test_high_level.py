@@ -254,3 +254,25 @@ def test_a_link_that_runs_out_of_steps_says_which_gate_it_missed_and_by_how_much
     assert missed == {
         "q_boom > 40": {"runs": 2, "shortfall_median": link["short_of"]["q_boom > 40"]}
     }
+
+
+def test_a_stalled_option_hands_over_before_its_step_limit(cloned) -> None:
+    import copy
+
+    from env.features import feature_groups
+    from stages.reward.termination import Termination
+    from stages.train.evaluation import run_episode
+
+    library, task_env, _, _ = cloned
+    stuck = copy.copy(library)
+    stuck.terminations = list(library.terminations)
+    names = list(library.terminations[1].expression.feature_names)
+    # the second option raises the boom and does not drive: the chassis stays where it is
+    stuck.terminations[1] = Termination("base_x > 100", names, feature_groups(), latched=True)
+    links = run_episode(task_env, ChainController(stuck, stall_patience=3), seed=3, max_steps=400)[
+        "links"
+    ]
+    assert links[1]["stalled"] and not links[1]["reached"]
+    assert links[1]["steps"] < stuck.entries[1].step_limit
+    plain = run_episode(task_env, ChainController(stuck), seed=3, max_steps=400)["links"]
+    assert plain[1]["steps"] == stuck.entries[1].step_limit and "stalled" not in plain[1]
