@@ -168,9 +168,9 @@ def _chain_variant(variant: str, library: Any, hold: int) -> Any:
     from stages.train.high_level import ChainController
 
     if variant.startswith("chain_stall"):
-        return ChainController(
-            library, hold, stall_patience=int(variant.removeprefix("chain_stall"))
-        )
+        stalling = copy.copy(library)
+        stalling.stall_patience = int(variant.removeprefix("chain_stall"))
+        return ChainController(stalling, hold)
     if variant.startswith("chain_limit"):
         factor = float(variant.removeprefix("chain_limit"))
         scaled = copy.copy(library)

@@ -32,6 +32,7 @@ class ChainRolloutJob:
     velocity_noise: float
     entries: list[Any]  # stages.train.high_level.OptionEntry, in chain order
     env_factory: str | None = None
+    stall_patience: int = 0  # OptionsTrainConfig.stall_patience
 
 
 @dataclass
@@ -61,7 +62,9 @@ def roll_out_chain(job: ChainRolloutJob) -> ChainRollout:
     task_env = StartStateEnv(
         job.env_config, job.start_states, job.position_noise, job.velocity_noise, job.env_factory
     )
-    library = OptionLibrary(job.entries, job.env_config, task_env.base.feature_names)
+    library = OptionLibrary(
+        job.entries, job.env_config, task_env.base.feature_names, job.stall_patience
+    )
     controller = ChainController(library)
     obs, _ = task_env.reset(seed=job.seed)
     controller.reset(task_env)
@@ -106,7 +109,15 @@ def _rollout_job(run: OptionsRun, seed: int) -> ChainRolloutJob:
     # a chain rollout never masks by start distance: no start observations to ship
     entries = [option_entry(p, np.zeros((1, 1), dtype=np.float32)) for p in run.plan.options]
     noise = run.config.evaluation.start_noise
-    return ChainRolloutJob(seed, run.env_config, run.plan.task_start, noise, noise, entries)
+    return ChainRolloutJob(
+        seed,
+        run.env_config,
+        run.plan.task_start,
+        noise,
+        noise,
+        entries,
+        stall_patience=run.config.stall_patience,
+    )
 
 
 def _fine_tune_job(

@@ -264,6 +264,14 @@ class OptionsTrainConfig(StageSettings):
         "(seeded apart from the evaluation episodes).",
     )
     eval_episodes: int = Field(10, ge=1, description="Per-option evaluation episodes.")
+    stall_patience: int = Field(
+        0,
+        ge=0,
+        description="Wherever options run one after another (chain passes, the chain and the "
+        "learned high level, the semi-MDP it trains in): an option that has come no closer to "
+        "its unreached termination gates for this many steps hands over before its step limit "
+        "(0: only the termination or the step limit end a run).",
+    )
     chain: ChainConfig = Field(default_factory=ChainConfig)
     high_level: HighLevelConfig = Field(default_factory=HighLevelConfig)
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)

@@ -53,8 +53,14 @@ class OptionLibrary:
         entries: Sequence[OptionEntry],
         env_config: dict[str, Any],
         feature_names: Sequence[str],
+        stall_patience: int = 0,
     ):
         from stable_baselines3 import PPO
+
+        # an option run also ends once it has come no closer to its unreached gates for this
+        # many steps (0: only its termination or its step limit end it); every controller
+        # and the high level's semi-MDP run options through here, so all of them agree
+        self.stall_patience = stall_patience
 
         from stages.reward.termination import Termination
 
@@ -90,9 +96,10 @@ class OptionLibrary:
         """Has option ``k``'s current run terminated at this state (latched gates kept)?"""
         return self.terminations[k].step(raw, prev_raw)
 
-    def run_stalled(self, k: int, patience: int) -> bool:
+    def run_stalled(self, k: int) -> bool:
         """Has option ``k``'s current run come no closer to any unreached gate for
-        ``patience`` steps (0: never stalls)?"""
+        ``stall_patience`` steps?"""
+        patience = self.stall_patience
         return patience > 0 and self.terminations[k].steps_without_progress >= patience
 
     def start_distances(self, obs: np.ndarray) -> np.ndarray:
@@ -121,9 +128,8 @@ class OptionLibrary:
 class _OptionRunner:
     """Shared bookkeeping of "which option runs, since when, did it end" for controllers."""
 
-    def __init__(self, library: OptionLibrary, stall_patience: int = 0) -> None:
+    def __init__(self, library: OptionLibrary) -> None:
         self.library = library
-        self.stall_patience = stall_patience
         self.links: list[dict[str, Any]] = []
         self.current: int | None = None
         self._steps = 0
@@ -152,7 +158,7 @@ class _OptionRunner:
         if self._steps >= self.library.entries[k].step_limit:
             self._close(False)
             return True
-        if self._steps > 0 and self.library.run_stalled(k, self.stall_patience):
+        if self._steps > 0 and self.library.run_stalled(k):
             self._close(False, stalled=True)
             return True
         return False
@@ -208,10 +214,8 @@ class _OptionSequence(ABC):
 
     name = ""
 
-    def __init__(
-        self, library: OptionLibrary, hold_after: int = 0, stall_patience: int = 0
-    ) -> None:
-        self.runner = _OptionRunner(library, stall_patience)
+    def __init__(self, library: OptionLibrary, hold_after: int = 0) -> None:
+        self.runner = _OptionRunner(library)
         self.done = False
         self.hold_after = hold_after
         self._held = 0
@@ -266,14 +270,8 @@ class ChainController(_OptionSequence):
 
     name = "chain"
 
-    def __init__(
-        self,
-        library: OptionLibrary,
-        hold_after: int = 0,
-        retries: int = 0,
-        stall_patience: int = 0,
-    ) -> None:
-        super().__init__(library, hold_after, stall_patience)
+    def __init__(self, library: OptionLibrary, hold_after: int = 0, retries: int = 0) -> None:
+        super().__init__(library, hold_after)
         self.next_index = 0
         self.retries = retries
         self._retried = 0
@@ -433,6 +431,8 @@ class SemiMdpEnv(gym.Env):
                 break
             if terminated or truncated:
                 reached = termination_reason(info) in GOAL_REASONS
+                break
+            if self.library.run_stalled(k):
                 break
             prev_raw = raw
         self.env_steps += steps

@@ -56,7 +56,7 @@ def _hierarchy(run: OptionsRun) -> _Hierarchy:
     env_config = run.env_config
     entries = option_entries(run.plan, env_config)
     env_cfg = EnvConfig.model_validate(env_config)
-    library = OptionLibrary(entries, env_config, feature_names(env_cfg))
+    library = OptionLibrary(entries, env_config, feature_names(env_cfg), run.config.stall_patience)
     hold = hold_after_steps(env_cfg)
     max_steps = run.config.evaluation.max_steps or env_cfg.max_steps
     max_decisions = run.config.high_level.max_decisions or 2 * len(run.plan.options)

@@ -91,7 +91,7 @@ def load_option_controllers(
     joints = list(ctx.env_config.controlled_joints)
     entries = [_entry(ctx, tree.find(node_id), joints) for node_id in data.options]
     env_cfg = EnvConfig.model_validate(env_config)
-    library = OptionLibrary(entries, env_config, feature_names(env_cfg))
+    library = OptionLibrary(entries, env_config, feature_names(env_cfg), config.stall_patience)
     _check_fits(library, env_config)
     hold = hold_after_steps(env_cfg)
     chain = ChainController(library, hold, config.chain.retries)

@@ -269,10 +269,17 @@ def test_a_stalled_option_hands_over_before_its_step_limit(cloned) -> None:
     names = list(library.terminations[1].expression.feature_names)
     # the second option raises the boom and does not drive: the chassis stays where it is
     stuck.terminations[1] = Termination("base_x > 100", names, feature_groups(), latched=True)
-    links = run_episode(task_env, ChainController(stuck, stall_patience=3), seed=3, max_steps=400)[
-        "links"
-    ]
+    stuck.stall_patience = 3
+    links = run_episode(task_env, ChainController(stuck), seed=3, max_steps=400)["links"]
     assert links[1]["stalled"] and not links[1]["reached"]
     assert links[1]["steps"] < stuck.entries[1].step_limit
+    stuck.stall_patience = 0
     plain = run_episode(task_env, ChainController(stuck), seed=3, max_steps=400)["links"]
     assert plain[1]["steps"] == stuck.entries[1].step_limit and "stalled" not in plain[1]
+    # the high level's semi-MDP ends an option run by the same rule
+    stuck.stall_patience = 3
+    semi = SemiMdpEnv(task_env, stuck, max_decisions=4, masking=False)
+    semi.reset(seed=3)
+    semi.step(0)
+    _, _, _, _, info = semi.step(1)
+    assert not info["option_reached"] and info["option_steps"] < stuck.entries[1].step_limit
