@@ -336,7 +336,10 @@ def _run_flows(
 
     from pipeline.server import LocalPrefectServer
 
-    with LocalPrefectServer(home=prefect_home, ui=ui) as server:
+    def import_flows() -> None:  # ~4 s of imports, done while the server starts
+        import pipeline.flows  # noqa: F401
+
+    with LocalPrefectServer(home=prefect_home, ui=ui, while_starting=import_flows) as server:
         if server.started:
             typer.echo(
                 f"Prefect server for this run: {server.api_url} "

@@ -111,7 +111,11 @@ def sweep_run(out: Annotated[Path, typer.Argument(help="A sweep folder.")]) -> N
         raise StageError(f"{out} is not a sweep folder (no sweep.json): run `arter sweep` first")
     if not os.environ.get(PINNED_ENV):
         typer.echo(f"note: running the current code, not {out}/tree (use `arter sweep`)")
-    with LocalPrefectServer(home=out / ".prefect"):
+
+    def import_flows() -> None:  # done while the server starts
+        import pipeline.sweep_flow  # noqa: F401
+
+    with LocalPrefectServer(home=out / ".prefect", while_starting=import_flows):
         from pipeline.flows import drain_to_api
         from pipeline.sweep_flow import sweep_flow
 

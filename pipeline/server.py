@@ -20,6 +20,11 @@ no link that would be dead. With ``ui`` the UI is served too, pointed at this se
 (``PREFECT_SERVER_UI_API_URL``; by default it would call port 4200), and the links work while
 the server is up: ``arter run --ui`` and ``arter ui`` keep it up until Ctrl-C
 (:meth:`LocalPrefectServer.serve_until_interrupted`).
+
+The server takes 10-20 s to answer on a 2-core machine (longer on a fresh database), mostly
+on one core. ``while_starting`` runs the caller's own start-up work (``arter run`` imports
+Prefect's client and the flows, about 4 s) in that time: the server's URL is exported as soon
+as its process is started, so what the caller imports then already reads it.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import tempfile
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -68,12 +74,14 @@ class LocalPrefectServer:
         ui: bool = False,
         port: int | None = None,
         reuse_existing: bool = True,
+        while_starting: Callable[[], object] | None = None,
     ) -> None:
         self.timeout_s = timeout_s
         self.persistent_home = home
         self.ui = ui
         self.port = port
         self.reuse_existing = reuse_existing
+        self.while_starting = while_starting
         self.api_url: str | None = None
         self.ui_url: str | None = None
         self.started = False
@@ -88,6 +96,8 @@ class LocalPrefectServer:
         if existing and self.reuse_existing:
             self.api_url = existing
             self.ui_url = os.environ.get("PREFECT_UI_URL") or existing.removesuffix("/api")
+            if self.while_starting is not None:
+                self.while_starting()
             return self
         began = time.perf_counter()
         if self.persistent_home is not None:
@@ -127,26 +137,36 @@ class LocalPrefectServer:
                 stdin=subprocess.DEVNULL,
                 preexec_fn=die_with_parent,  # noqa: PLW1509 (only a prctl call)
             )
+        ui_url = f"http://127.0.0.1:{port}" if self.ui else None
+        self._export("PREFECT_API_URL", api_url)
+        self._export("PREFECT_UI_URL", ui_url or "")  # "": Prefect prints no links
+        try:
+            if self.while_starting is not None:
+                self.while_starting()
+            self._wait_healthy(api_url)
+        except BaseException:
+            self._restore_env()
+            self._cleanup()
+            raise
+        self.api_url = api_url
+        self.ui_url = ui_url
+        self.started = True
+        self.startup_s = time.perf_counter() - began
+        return self
+
+    def _wait_healthy(self, api_url: str) -> None:
+        assert self._process is not None and self._log is not None
         deadline = time.monotonic() + self.timeout_s
         while not api_healthy(api_url):
             if self._process.poll() is not None:
                 tail = self._log.read_text(errors="replace").strip().splitlines()[-1:] or [""]
-                self._cleanup()
                 raise StageError(f"the Prefect server exited at start-up: {tail[0]}")
             if time.monotonic() > deadline:
-                self._cleanup()
                 raise StageError(
                     f"the Prefect server did not answer within {self.timeout_s:.0f}"
                     " s; set PREFECT_API_URL to use a running one"
                 )
             time.sleep(0.2)
-        self.api_url = api_url
-        self.ui_url = f"http://127.0.0.1:{port}" if self.ui else None
-        self.started = True
-        self.startup_s = time.perf_counter() - began
-        self._export("PREFECT_API_URL", api_url)
-        self._export("PREFECT_UI_URL", self.ui_url or "")  # "": Prefect prints no links
-        return self
 
     def _export(self, name: str, value: str) -> None:
         """Set an environment variable for this server's lifetime (restored at exit)."""
@@ -181,13 +201,16 @@ class LocalPrefectServer:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        self._restore_env()
+        self._cleanup()
+
+    def _restore_env(self) -> None:
         for name, value in self._saved_env.items():
             if value is None:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
         self._saved_env = {}
-        self._cleanup()
 
     def _cleanup(self) -> None:
         if self._process is not None and self._process.poll() is None:

@@ -38,6 +38,38 @@ def test_local_server_starts_on_loopback_and_stops(monkeypatch, tmp_path: Path) 
     assert list(home.glob("*.db"))  # the run's database persists in the run folder
 
 
+@pytest.mark.slow
+def test_start_up_work_runs_while_the_server_starts_and_sees_its_url(
+    monkeypatch, tmp_path: Path
+) -> None:
+    monkeypatch.delenv("PREFECT_API_URL", raising=False)
+    seen: list[tuple[str, bool]] = []
+
+    def work() -> None:
+        url = os.environ["PREFECT_API_URL"]
+        seen.append((url, api_healthy(url, timeout=0.5)))
+
+    with LocalPrefectServer(home=tmp_path / "h", while_starting=work) as server:
+        assert seen == [(server.api_url, False)]  # the URL is set before the server answers
+        assert api_healthy(server.api_url, timeout=15.0)
+
+
+def test_failed_start_up_work_stops_the_server_and_restores_the_environment(
+    monkeypatch, tmp_path: Path
+) -> None:
+    monkeypatch.delenv("PREFECT_API_URL", raising=False)
+    monkeypatch.delenv("PREFECT_UI_URL", raising=False)
+
+    def broken() -> None:
+        raise RuntimeError("import failed")
+
+    server = LocalPrefectServer(home=tmp_path / "h", while_starting=broken)
+    with pytest.raises(RuntimeError, match="import failed"), server:
+        pass
+    assert "PREFECT_API_URL" not in os.environ and "PREFECT_UI_URL" not in os.environ
+    assert server._process is None and not server.started
+
+
 def test_existing_api_url_is_used_and_nothing_started(monkeypatch) -> None:
     monkeypatch.setenv("PREFECT_API_URL", "http://127.0.0.1:9/api")
     with LocalPrefectServer() as server:
