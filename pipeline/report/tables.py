@@ -226,8 +226,22 @@ def chain_links(manifest: ManifestBase) -> Table | None:
     if not isinstance(links, Mapping) or not links:
         return None
     rows: list[list[Cell]] = [
-        [name, link.get("started"), _number(link.get("reached"))]
+        [name, link.get("started"), _number(link.get("reached")), _missed_gates(link)]
         for name, link in links.items()
         if isinstance(link, Mapping)
     ]
-    return Table("Per-link success along the chain", ["option", "started", "reached"], rows)
+    columns = ["option", "started", "reached", "gates missed (runs, median shortfall)"]
+    return Table("Per-link success along the chain", columns, rows)
+
+
+def _missed_gates(link: Mapping[str, Any]) -> str:
+    """``q_boom > 0.41 (12x, 0.03 short); ...``: the gates runs of a link missed, most often
+    missed first (runs recorded before gates were tracked: empty)."""
+    gates = link.get("missed_gates")
+    if not isinstance(gates, Mapping):
+        return ""
+    parts = []
+    for gate, miss in gates.items():
+        if isinstance(miss, Mapping):
+            parts.append(f"{gate} ({miss.get('runs')}x, {miss.get('shortfall_median')} short)")
+    return "; ".join(parts)

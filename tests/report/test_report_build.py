@@ -207,7 +207,14 @@ def test_task_success_reads_per_controller_dicts_and_single_numbers(tmp_path: Pa
         crossed_obstacle={"chain": 1.0, "ppo": 0.0},
         progress={"chain": 0.9, "ppo": 0.1},
         falls={"chain": 0.0},
-        chain_links={"1": {"started": 4, "reached": 0.75}},
+        chain_links={
+            "1": {"started": 4, "reached": 0.75},
+            "2": {
+                "started": 4,
+                "reached": 0.5,
+                "missed_gates": {"q_boom > 0.4": {"runs": 2, "shortfall_median": 0.03}},
+            },
+        },
     )
     path.write_text(json.dumps(raw))
     manifest = load_manifest(path).manifest
@@ -215,7 +222,8 @@ def test_task_success_reads_per_controller_dicts_and_single_numbers(tmp_path: Pa
     assert both is not None
     assert both.rows == [["chain", 0.5, 1.0, 0.9, 0.0], ["ppo", 0.0, 0.0, 0.1, None]]
     links = tables.chain_links(manifest)
-    assert links is not None and links.rows == [["1", 4, 0.75]]
+    assert links is not None
+    assert links.rows == [["1", 4, 0.75, ""], ["2", 4, 0.5, "q_boom > 0.4 (2x, 0.03 short)"]]
     metrics["chain_links"] = "not a table"
     path.write_text(json.dumps(raw))
     assert tables.chain_links(load_manifest(path).manifest) is None  # another shape: no table
