@@ -137,10 +137,11 @@ class Termination:
     def shortfalls(self) -> dict[str, float | None]:
         """The gates of this run not reached yet: by how much each fell short at its best
         (feature units; None for a gate that is no single comparison or was never seen)."""
+        if not self.latched:
+            return {}
         out: dict[str, float | None] = {}
-        for i, text in enumerate(self.gate_texts):
-            if self.latched and not self._hit[i]:
-                best = self._best[i]
+        for text, hit, best in zip(self.gate_texts, self._hit, self._best, strict=True):
+            if not hit:
                 out[text] = round(-float(best), 4) if np.isfinite(best) else None
         return out
 

@@ -57,12 +57,12 @@ class OptionLibrary:
     ):
         from stable_baselines3 import PPO
 
+        from stages.reward.termination import Termination
+
         # an option run also ends once it has come no closer to its unreached gates for this
         # many steps (0: only its termination or its step limit end it); every controller
         # and the high level's semi-MDP run options through here, so all of them agree
         self.stall_patience = stall_patience
-
-        from stages.reward.termination import Termination
 
         groups = feature_groups(EnvConfig.model_validate(env_config))
         self.entries = list(entries)
