@@ -18,8 +18,10 @@ Conditions, fixed before any score was seen:
   to 0.2: heights and timing the segment defaults were not developed on.
 
 Usage: ``python -m benchmarks.segment_discovery [--seeds 0 1 2 3 4] [--demos 10]
-[--conditions default heldout] [--json] [--keep DIR]``. About a minute per condition and
-seed on two cores.
+[--conditions default heldout] [--json] [--keep DIR]``. About a minute and a half per
+condition and seed on two cores, nearly all of it recording; with ``--keep DIR`` a second run
+segments the demos kept there (seconds). The text output ends with where layer 3's errors
+lie: per demo, the splits inside each true phase and the true boundaries missed.
 """
 
 from __future__ import annotations
@@ -39,9 +41,10 @@ from stages.offline import offline_context
 from stages.record.config import ScriptedRecordConfig
 from stages.record.scripted import ScriptedRecordBackend
 from stages.seeding import stream_seed
+from stages.segment import evaluation
 from stages.segment.backends import RupturesSegmentBackend
 from stages.segment.config import RupturesSegmentConfig
-from stages.types import RecordData
+from stages.types import RecordData, SegmentData
 
 MANIFEST = Path(__file__).resolve().parent.parent / "manifests" / "stepping.json"
 PRESETS = ("discovery", "count_given", "pelt_one_shot")
@@ -66,6 +69,19 @@ def record(folder: Path, condition: str, seed: int, demos: int) -> RecordData:
     return out.data
 
 
+def recorded(folder: Path, condition: str, seed: int, demos: int, reuse: bool) -> RecordData:
+    """The condition's demos: read back from a kept folder that has them, else recorded."""
+    saved = folder / "record_data.json"
+    if reuse and saved.exists():
+        data = RecordData.model_validate_json(saved.read_text())
+        if len(data.demos) == demos:
+            return data
+    data = record(folder, condition, seed, demos)
+    if reuse:
+        saved.write_text(data.model_dump_json())
+    return data
+
+
 def segment_f1(folder: Path, data: RecordData, preset: str) -> dict[str, Any]:
     config = RupturesSegmentConfig(preset=preset, plot=False, baseline={"enabled": False})
     started = time.perf_counter()
@@ -73,12 +89,59 @@ def segment_f1(folder: Path, data: RecordData, preset: str) -> dict[str, Any]:
         offline_context("segment", folder, config, upstream=[data])
     )
     consensus = out.metrics.get("consensus")
+    assert isinstance(out.data, SegmentData)
     return {
         "f1": [layer["f1"] for layer in out.metrics["layers"]],
+        "errors": layer_errors(data, out.data, config.margin),
         "seconds": round(time.perf_counter() - started, 2),
+        "scored_demos": out.metrics["scored_demos"],
         "consensus_demos": consensus["demos"] if consensus else None,
         "warnings": out.metrics["warnings"],
     }
+
+
+def layer_errors(
+    data: RecordData, segmented: SegmentData, margin: int
+) -> list[dict[str, dict[str, int]]]:
+    """Per layer, summed over the demos: false positives per true phase they fall in, and
+    missed boundaries per true phase they start (:func:`evaluation.layer_errors`)."""
+    totals: list[dict[str, dict[str, int]]] = []
+    for layer in range(1, 4):
+        summed: dict[str, dict[str, int]] = {"false_positives": {}, "missed": {}}
+        for demo in data.demos:
+            if demo.ground_truth is None:
+                continue
+            tree = segmented.demos[demo.demo_id].tree
+            for kind, counts in evaluation.layer_errors(
+                tree, demo.ground_truth, layer, margin
+            ).items():
+                for node_id, count in counts.items():
+                    summed[kind][node_id] = summed[kind].get(node_id, 0) + count
+        totals.append(summed)
+    return totals
+
+
+def breakdown_lines(runs: list[dict[str, Any]], layer: int) -> list[str]:
+    """Layer ``layer``'s errors per demo, by true phase, per condition and preset."""
+    lines = [f"\nlayer {layer} errors per demo, by true phase (mean over seeds' demos)"]
+    for condition in dict.fromkeys(r["condition"] for r in runs):
+        for preset in PRESETS:
+            mine = [r for r in runs if r["condition"] == condition and r["preset"] == preset]
+            demos = sum(r["scored_demos"] for r in mine)
+            for kind in ("false_positives", "missed"):
+                counts: dict[str, int] = {}
+                for r in mine:
+                    for node_id, n in r["errors"][layer - 1][kind].items():
+                        counts[node_id] = counts.get(node_id, 0) + n
+                shown = ", ".join(
+                    f"{node_id} {n / demos:.1f}"
+                    for node_id, n in sorted(counts.items(), key=lambda kv: -kv[1])
+                    if n / demos >= 0.1
+                )
+                label = "split inside" if kind == "false_positives" else "missed start of"
+                total = sum(counts.values()) / demos
+                lines.append(f"{condition:10s} {preset:15s} {label:16s} {total:4.1f}: {shown}")
+    return lines
 
 
 def interval(values: list[float], seed: int) -> tuple[float, float]:
@@ -122,7 +185,11 @@ def main() -> None:
     parser.add_argument("--demos", type=int, default=10)
     parser.add_argument("--conditions", nargs="+", default=["default", "heldout"])
     parser.add_argument("--bootstrap-seed", type=int, default=0)
-    parser.add_argument("--keep", help="record into this folder (kept) instead of a temporary one")
+    parser.add_argument(
+        "--keep",
+        help="record into this folder (kept) instead of a temporary one; a later run with "
+        "the same folder segments the demos recorded there instead of recording again",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
 
@@ -133,7 +200,7 @@ def main() -> None:
         for condition in args.conditions:
             for seed in args.seeds:
                 folder = root / f"{condition}_seed{seed}"
-                data = record(folder, condition, seed, args.demos)
+                data = recorded(folder, condition, seed, args.demos, reuse=bool(args.keep))
                 records.append(
                     {
                         "condition": condition,
@@ -168,6 +235,8 @@ def main() -> None:
             f"{row['condition']:10s} {row['preset']:15s} {row['layer']:5d}  {row['mean']:.3f}"
             f"  [{low:.3f}, {high:.3f}]"
         )
+    for line in breakdown_lines(runs, layer=3):
+        print(line)
     failed = sum(len(r["failed"]) for r in records)
     print(f"\n{sum(r['demos'] for r in records)} demos recorded, {failed} failed")
 

@@ -43,17 +43,23 @@ def tree_depth(tree: SegmentNode) -> int:
     return max(node.depth for node in tree.walk())
 
 
-def match_count(predicted: list[int], truth: list[int], margin: int) -> int:
-    """Size of a maximum one-to-one matching with |p - t| <= margin."""
+def matched_pairs(predicted: list[int], truth: list[int], margin: int) -> list[tuple[int, int]]:
+    """A maximum one-to-one matching with |p - t| <= margin, as (prediction, truth) pairs."""
     preds, truths = sorted(predicted), sorted(truth)
-    j = matched = 0
+    j = 0
+    pairs: list[tuple[int, int]] = []
     for p in preds:
         while j < len(truths) and truths[j] < p - margin:
             j += 1  # too early for this and every later prediction
         if j < len(truths) and truths[j] <= p + margin:
-            matched += 1
+            pairs.append((p, truths[j]))
             j += 1
-    return matched
+    return pairs
+
+
+def match_count(predicted: list[int], truth: list[int], margin: int) -> int:
+    """Size of a maximum one-to-one matching with |p - t| <= margin."""
+    return len(matched_pairs(predicted, truth, margin))
 
 
 def score_points(predicted: list[int], truth: list[int], margin: int) -> dict[str, float]:
@@ -108,3 +114,27 @@ def average_layers(per_demo: list[list[dict[str, float]]]) -> list[dict[str, flo
             }
         )
     return out
+
+
+def layer_errors(
+    predicted: SegmentNode, truth: SegmentNode, layer: int, margin: int
+) -> dict[str, dict[str, int]]:
+    """Where one layer's errors lie, in the ground truth's terms.
+
+    ``false_positives``: per ground-truth node of the layer, the unmatched predictions inside
+    it (a phase split that the truth keeps whole); ``missed``: per ground-truth node, 1 when
+    no prediction matched the boundary it starts at. Matched as :func:`score_tree` does.
+    """
+    nodes = layer_partition(truth, layer)
+    predicted_points = [p for p in layer_change_points(predicted, layer) if p < truth.end]
+    pairs = matched_pairs(predicted_points, [n.start for n in nodes[1:]], margin)
+    hit_predictions = {p for p, _ in pairs}  # a partition's boundaries are distinct
+    hit_truths = {t for _, t in pairs}
+    false_positives: dict[str, int] = {}
+    for point in predicted_points:
+        if point in hit_predictions:
+            continue
+        inside = next(n for n in nodes if n.start <= point < n.end)
+        false_positives[inside.id] = false_positives.get(inside.id, 0) + 1
+    missed = {n.id: 1 for n in nodes[1:] if n.start not in hit_truths}
+    return {"false_positives": false_positives, "missed": missed}

@@ -104,3 +104,22 @@ def test_score_tree_and_average() -> None:
     mean = ev.average_layers([layers, ev.score_tree(truth, truth, margin=0)])
     assert [round(x["f1"], 3) for x in mean] == [round((2 / 3 + 1) / 2, 3), 0.75, 0.9]
     assert ev.average_layers([]) == []
+
+
+def test_layer_errors_name_the_true_phase_each_error_lies_in() -> None:
+    truth = sample_tree()  # layer-3 boundaries 30, 45, 60
+    predicted = node(
+        "0",
+        0,
+        100,
+        node("1", 0, 12),  # a split inside truth "1": a false positive there
+        node("2", 12, 32),  # 12 unmatched; 32 matches 30
+        node("3", 32, 80),  # 80: inside "2.2"; 45 and 60 are missed
+        node("4", 80, 100),
+    )
+    errors = ev.layer_errors(predicted, truth, layer=3, margin=5)
+    assert errors == {"false_positives": {"1": 1, "2.2": 1}, "missed": {"2.1.2": 1, "2.2": 1}}
+    scores = ev.score_tree(predicted, truth, margin=5)[2]
+    assert scores["n_pred"] - scores["tp"] == sum(errors["false_positives"].values())
+    assert scores["n_true"] - scores["tp"] == sum(errors["missed"].values())
+    assert ev.layer_errors(truth, truth, layer=3, margin=0) == {"false_positives": {}, "missed": {}}
