@@ -264,6 +264,14 @@ class OptionResult(Payload):
 
     trained: bool
     skipped: str | None = Field(None, description="Why it was not trained.")
+    leaves: list[str] | None = Field(
+        None,
+        description="The consecutive leaves this option covers, when several (merge_below: "
+        "leaves too short to learn from); it is stored on the last of them.",
+    )
+    merged_into: str | None = Field(
+        None, description="The option (the id of its last leaf) that covers this leaf."
+    )
     success: float | None = Field(None, ge=0, le=1, description="Final success from its starts.")
     bc_success: float | None = Field(None, ge=0, le=1)
     ppo_success: float | None = Field(None, ge=0, le=1)

@@ -1,9 +1,11 @@
-"""Planning the options: one option per leaf of the reference demo's tree, and the run state.
+"""Planning the options: one per leaf of the reference demo's tree (or per run of short
+leaves), and the run state.
 
 Owns: turning the reference demonstration, its segment tree and the leaves' rewards into
 :class:`OptionPlan` s (an option's :class:`~stages.train.option_env.OptionSpec`: reward,
 termination, step limit, start states from every aligned demo, the joints it drives; and
-its behaviour-cloning pairs), the leaves left out and why (:class:`SkippedLeaf`), the
+its behaviour-cloning pairs; with ``merge_below``, consecutive short leaves make one option:
+:func:`merge_groups`), the leaves left out and why (:class:`SkippedLeaf`), the
 :class:`OptionsPlan` that holds them, the :class:`OptionsRun` that the backend's steps
 (first pass, chain passes, evaluation, report) pass along, and the high level's view of a
 trained option (:func:`option_entries`).
@@ -42,6 +44,7 @@ class OptionPlan:
     bc_observations: np.ndarray
     bc_actions: np.ndarray
     index: int  # position among trained options (chain order)
+    covers: list[str] = field(default_factory=list)  # the leaves it covers, when several
     history: list[OptionTrainingResult] = field(default_factory=list)
     policy: str | None = None
     env_steps: int = 0
@@ -146,13 +149,43 @@ class _PlanInputs:
     joints: list[str]
 
 
-def _leaf_plan(inputs: _PlanInputs, k: int, leaf: SegmentNode, reward: NodeReward) -> OptionPlan:
-    """The option of leaf number ``k`` (its index among the tree's leaves)."""
+def merge_groups(lengths: list[int], min_steps: int) -> list[list[int]]:
+    """Consecutive leaves grouped into options: a group grows by the next leaf until it spans
+    at least ``min_steps`` steps; a short group left at the end joins the one before it.
+
+    ``lengths`` are the leaves' steps in the reference demo, in chain order; the result
+    lists each group's positions in it. ``min_steps`` 0 or 1 leaves every leaf alone.
+    """
+    groups: list[list[int]] = []
+    span = 0
+    for i, length in enumerate(lengths):
+        if groups and span < min_steps:
+            groups[-1].append(i)
+            span += length
+        else:
+            groups.append([i])
+            span = length
+    if len(groups) > 1 and span < min_steps:
+        groups[-2].extend(groups.pop())
+    return groups
+
+
+def _option_plan(
+    inputs: _PlanInputs, ks: list[int], covered: list[SegmentNode], reward: NodeReward
+) -> OptionPlan:
+    """The option of the consecutive leaves ``covered`` (numbers ``ks`` among the tree's
+    leaves; usually one). Several leaves make one option from the first one's start to the
+    last one's end, with the last one's reward and termination (it ends where its successor
+    starts) and the sum of their step limits."""
     cfg, arrays, others = inputs.cfg, inputs.arrays, inputs.others
+    first, leaf = covered[0], covered[-1]
+    k0, k1 = ks[0], ks[-1]
+    if len(covered) > 1:
+        leaf = leaf.model_copy(update={"start": first.start, "t_start": first.t_start})
     lo, hi = max(0, leaf.start - cfg.bc.context_steps), leaf.end
     # the reference's start state first: evaluations "from the demo" start there
-    starts = [arrays.states[leaf.start]] + [o.states[mapped[k][0]] for o, mapped in others]
-    phase_actions = [o.actions[mapped[k][0] : mapped[k][1]] for o, mapped in others]
+    starts = [arrays.states[leaf.start]] + [o.states[mapped[k0][0]] for o, mapped in others]
+    phase_actions = [o.actions[mapped[k0][0] : mapped[k1][1]] for o, mapped in others]
     mask = (
         phase_mask(arrays.actions[lo:hi], phase_actions, cfg.command_threshold, cfg.mask_share)
         if cfg.hold_idle_joints
@@ -170,7 +203,7 @@ def _leaf_plan(inputs: _PlanInputs, k: int, leaf: SegmentNode, reward: NodeRewar
         node_id=leaf.id,
         reward=reward.expression,
         termination=reward.termination,
-        step_limit=reward.step_limit,
+        step_limit=sum(n.reward.step_limit for n in covered if n.reward is not None),
         start_states=np.stack(starts),
         env_config=inputs.env_config,
         position_noise=cfg.start_noise,
@@ -184,16 +217,20 @@ def _leaf_plan(inputs: _PlanInputs, k: int, leaf: SegmentNode, reward: NodeRewar
     )
     pairs = [demo_pairs(arrays, lo, hi, cfg.bc.hold_pairs)]
     pairs += [
-        demo_pairs(o, max(0, mapped[k][0] - cfg.bc.context_steps), mapped[k][1], cfg.bc.hold_pairs)
+        demo_pairs(
+            o, max(0, mapped[k0][0] - cfg.bc.context_steps), mapped[k1][1], cfg.bc.hold_pairs
+        )
         for o, mapped in others
     ]
     bc_obs = np.concatenate([p[0] for p in pairs])
     bc_act = np.concatenate([p[1] for p in pairs])
-    return OptionPlan(leaf, spec, bc_obs, bc_act, index=-1)
+    covers = [n.id for n in covered] if len(covered) > 1 else []
+    return OptionPlan(leaf, spec, bc_obs, bc_act, index=-1, covers=covers)
 
 
 def plan_options(ctx: StageContext, cfg: OptionsTrainConfig) -> OptionsPlan:
-    """The options to train: one per leaf of the reference demo whose reward validated."""
+    """The options to train: one per leaf of the reference demo whose reward validated, or per
+    run of such leaves shorter than ``merge_below`` steps together."""
     from stages.train.option_env import make_base_env
 
     demo = reference_demo(ctx, cfg.demo_id)
@@ -222,8 +259,8 @@ def plan_options(ctx: StageContext, cfg: OptionsTrainConfig) -> OptionsPlan:
         list(ctx.env_config.controlled_joints),
     )
     base.close()
-    options: list[OptionPlan] = []
     skipped: list[SkippedLeaf] = []
+    trainable: list[int] = []  # numbers of the leaves whose reward validated, in chain order
     for k, leaf in enumerate(leaves):
         if leaf.reward is None:
             raise StageError(
@@ -234,7 +271,14 @@ def plan_options(ctx: StageContext, cfg: OptionsTrainConfig) -> OptionsPlan:
             reason = leaf.reward.validation.reason or "not validated"
             skipped.append(SkippedLeaf(leaf.id, f"reward failed validation: {reason}"))
             continue
-        option = _leaf_plan(inputs, k, leaf, leaf.reward)
+        trainable.append(k)
+    options: list[OptionPlan] = []
+    lengths = [leaves[k].end - leaves[k].start for k in trainable]
+    for group in merge_groups(lengths, cfg.merge_below):
+        ks = [trainable[i] for i in group]
+        covered = [leaves[k] for k in ks]
+        assert covered[-1].reward is not None
+        option = _option_plan(inputs, ks, covered, covered[-1].reward)
         option.index = len(options)
         options.append(option)
     if not options:

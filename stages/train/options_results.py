@@ -55,6 +55,7 @@ def option_summary(plan: OptionPlan) -> dict[str, Any]:
         "step_limit": plan.spec.step_limit,
         "start": plan.node.start,
         "end": plan.node.end,
+        "leaves": plan.covers or None,
         "bc_loss": first.bc_loss,
         "eval_episodes": last.final.episodes,
     }
@@ -133,6 +134,7 @@ def _metrics(
         ),
         "options_trained": len(run.plan.options),
         "options_skipped": [asdict(s) for s in run.plan.skipped],
+        "options_merged": {p.node.id: p.covers for p in run.plan.options if p.covers},
         "option_success": {k: v["success"] for k, v in summaries.items()},
         "task_success": each("success_rate"),
         "crossed_obstacle": each("crossed_rate"),
@@ -187,6 +189,13 @@ def options_output(run: OptionsRun, results: ControllerResults) -> StageOutput:
                 "start_pool": ctx.rel(pool),
             }
         )
+        for leaf_id in p.covers[:-1]:
+            payloads[leaf_id] = OptionResult(
+                trained=False,
+                skipped=f"covered by option {p.node.id}, which trains leaves "
+                f"{', '.join(p.covers)} as one (merge_below = {run.config.merge_below} steps)",
+                merged_into=p.node.id,
+            )
     for skipped in run.plan.skipped:
         payloads[skipped.node_id] = OptionResult(trained=False, skipped=skipped.reason)
     demo_id = run.plan.demo.demo_id

@@ -43,7 +43,7 @@ def _entry(ctx: StageContext, node: SegmentNode, joints: list[str]) -> Any:
         node.id,
         str(ctx.abs(option.policy)),
         reward.termination,
-        reward.step_limit,
+        option.step_limit or reward.step_limit,  # an option over merged leaves has their sum
         starts,
         mask,
         reward.termination_latched,

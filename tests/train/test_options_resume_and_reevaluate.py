@@ -132,3 +132,33 @@ def test_a_missing_or_misfit_option_policy_is_one_line_naming_the_option(tmp_pat
     with pytest.raises(StageError, match=r"option 1: its policy maps"):
         reevaluate(ctx, backend, settings, "eval-1")
     assert np.isfinite(out.metrics["option_success_median"])
+
+
+@pytest.mark.slow
+def test_a_merged_option_is_recorded_on_its_leaves_and_reevaluates(tmp_path: Path) -> None:
+    from stages.train.options_saved import load_option_controllers
+
+    config = OptionsTrainConfig.model_validate({**TINY, "merge_below": 9})
+    ctx = make_demo_context(tmp_path, config)
+    backend = OptionsBackend(config)
+    out = backend.run(ctx)
+    assert isinstance(out.data, TrainData) and out.data.options == ["1", "4"]
+    payloads = out.node_payloads["demo_000"]
+    assert payloads["4"].leaves == ["2", "3", "4"] and payloads["4"].trained
+    for leaf_id in ("2", "3"):
+        assert not payloads[leaf_id].trained and payloads[leaf_id].merged_into == "4"
+        assert "covered by option 4" in (payloads[leaf_id].skipped or "")
+    assert out.metrics["options_merged"] == {"4": ["2", "3", "4"]}
+    tree = ctx.upstream(SegmentData).demos["demo_000"].tree
+    for node_id, payload in payloads.items():
+        tree.find(node_id).option = payload
+    ctx.results["train"] = UpstreamResult(out.data, artifacts=dict(out.artifacts))
+    # the saved option keeps the merged step limit, not its last leaf's own
+    chain = load_option_controllers(ctx, config, ctx.env_config.model_dump())["chain"]
+    library = chain.runner.library
+    limits = {e.node_id: e.step_limit for e in library.entries}
+    assert limits["4"] == payloads["4"].step_limit
+    assert limits["4"] == sum(tree.find(i).reward.step_limit for i in ("2", "3", "4"))
+    settings = ReevaluationSettings(protocol_named("stepping-v1"), 2, 9000)
+    evaluated = reevaluate(ctx, backend, settings, "eval-1").controllers["chain"]
+    assert set(evaluated.summary.links) <= {"1", "4"}
