@@ -29,11 +29,12 @@ def _reward_text(reward: NodeReward) -> str:
 def _option_text(option: OptionResult) -> str:
     if not option.trained:
         return f"not trained: {option.skipped}"
-    return f"success {option.success}" + (
+    text = f"success {option.success}" + (
         f" (from chain states {option.chain_start_success})"
         if option.chain_start_success is not None
         else ""
     )
+    return text + (f", one option over leaves {', '.join(option.leaves)}" if option.leaves else "")
 
 
 def node_tree(node: SegmentNode, branch: Tree, voters: int | None = None) -> None:

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+from io import StringIO
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from rich.console import Console
+from rich.tree import Tree
 
+from pipeline.show import node_tree
 from stages.base import StageContext, StageError, UpstreamResult, serial_map
 from stages.protocol import protocol_named
 from stages.train.config import OptionsTrainConfig
 from stages.train.options_backend import OptionsBackend
+from stages.train.options_saved import load_option_controllers
 from stages.train.reevaluation import ReevaluationSettings, reevaluate
 from stages.train.toy_demo import make_demo_context
 from stages.types import SegmentData, TrainData
@@ -136,8 +141,6 @@ def test_a_missing_or_misfit_option_policy_is_one_line_naming_the_option(tmp_pat
 
 @pytest.mark.slow
 def test_a_merged_option_is_recorded_on_its_leaves_and_reevaluates(tmp_path: Path) -> None:
-    from stages.train.options_saved import load_option_controllers
-
     config = OptionsTrainConfig.model_validate({**TINY, "merge_below": 9})
     ctx = make_demo_context(tmp_path, config)
     backend = OptionsBackend(config)
@@ -162,3 +165,9 @@ def test_a_merged_option_is_recorded_on_its_leaves_and_reevaluates(tmp_path: Pat
     settings = ReevaluationSettings(protocol_named("stepping-v1"), 2, 9000)
     evaluated = reevaluate(ctx, backend, settings, "eval-1").controllers["chain"]
     assert set(evaluated.summary.links) <= {"1", "4"}
+    # arter show names the merge on both sides
+    text, shown = StringIO(), Tree("trees")
+    node_tree(tree, shown)
+    Console(file=text, width=300).print(shown)
+    assert "one option over leaves 2, 3, 4" in text.getvalue()
+    assert "not trained: covered by option 4" in text.getvalue()
