@@ -235,6 +235,12 @@ class OptionsTrainConfig(StageSettings):
         "at the segment's start (a stance the option was shown; on stepping.json it tipped the "
         "chain more often: goal 0.4 against 0.6).",
     )
+    steer_with_wheels: bool = Field(
+        False,
+        description="An option that drives an axle's wheels also commands that axle's "
+        "steering (the expert steers every drive, but under command_threshold), so it can "
+        "correct its heading.",
+    )
     mask_share: float = Field(
         0.25,
         gt=0,

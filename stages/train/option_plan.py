@@ -126,6 +126,24 @@ def phase_mask(
     return mask
 
 
+def with_axle_steering(mask: np.ndarray, joints: list[str]) -> np.ndarray:
+    """``mask`` plus the steering joints of every axle whose wheels it drives.
+
+    The expert steers the driving axle in every drive (a correction toward the slab's centre
+    line), but slowly: its steering rate commands mostly stay under the command threshold, so
+    the command rule alone leaves a drive option unable to steer, and a heading error from the
+    start or a handover then carries it sideways off the slab.
+    """
+    out = mask.copy()
+    for axle in ("front", "rear"):
+        on_axle = [i for i, j in enumerate(joints) if j.startswith(f"{axle}_")]
+        if any(mask[i] > 0 for i in on_axle if joints[i].endswith("_wheel")):
+            for i in on_axle:
+                if joints[i].endswith("_steering"):
+                    out[i] = 1.0
+    return out
+
+
 def demo_pairs(arrays: DemoArrays, lo: int, hi: int, hold: int) -> tuple[np.ndarray, np.ndarray]:
     """Behaviour-cloning pairs of one span, plus ``hold`` copies of (end state, zero command)."""
     obs = np.concatenate(
@@ -191,6 +209,8 @@ def _option_plan(
         if cfg.hold_idle_joints
         else None
     )
+    if mask is not None and cfg.steer_with_wheels:
+        mask = with_axle_steering(mask, inputs.joints)
     hold_targets = None
     if mask is not None and cfg.idle_joints == "demo_pose":
         positions = {

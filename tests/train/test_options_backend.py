@@ -342,3 +342,22 @@ def test_merged_leaves_train_as_one_option_recorded_in_every_leaf(tmp_path: Path
     assert merged.spec.action_mask is not None and all(m is not None for m in masks)
     np.testing.assert_array_equal(merged.spec.action_mask, np.maximum.reduce(masks))
     assert len(merged.bc_actions) > len(four.bc_actions)
+
+
+def test_a_drive_option_may_steer_the_axles_it_drives(tmp_path: Path) -> None:
+    from stages.train.option_plan import with_axle_steering
+
+    joints = ["boom", "front_left_wheel", "front_left_steering", "rear_left_steering"]
+    assert with_axle_steering(np.array([0.0, 1.0, 0.0, 0.0]), joints).tolist() == [0, 1, 1, 0]
+    assert with_axle_steering(np.array([1.0, 0.0, 0.0, 0.0]), joints).tolist() == [1, 0, 0, 0]
+
+    config = OptionsTrainConfig.model_validate({**TINY, "steer_with_wheels": True})
+    ctx = make_demo_context(tmp_path, config)
+    steering = OptionsBackend(config).plan(ctx).options
+    plain = OptionsBackend(config.model_copy(update={"steer_with_wheels": False})).plan(ctx)
+    names = list(ctx.env_config.controlled_joints)
+    steer = [i for i, j in enumerate(names) if j.endswith("_steering")]
+    drive, boom = steering[0], plain.options[1]  # the toy demo drives, then raises the boom
+    assert steer and all(drive.spec.action_mask[i] == 1 for i in steer)
+    assert all(plain.options[0].spec.action_mask[i] == 0 for i in steer)  # commands too small
+    np.testing.assert_array_equal(steering[1].spec.action_mask, boom.spec.action_mask)
