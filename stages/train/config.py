@@ -283,9 +283,9 @@ class OptionsTrainConfig(StageSettings):
         ge=0,
         description="Leaves too short to learn from: a run of consecutive leaves (in chain "
         "order) shorter than this many control steps in the reference demo joins the leaf "
-        "after it (at the end: the one before) as one option, from the first leaf's start to "
-        "the last one's end, with the last one's reward and termination and the sum of their "
-        "step limits; node.option of each leaf records the merge (0: one option per leaf).",
+        "after it as one option, from the first leaf's start to the last one's end, with the "
+        "last one's reward and termination and the sum of their step limits (a short last leaf "
+        "stays alone); node.option of each leaf records the merge (0: one option per leaf).",
     )
     chain: ChainConfig = Field(default_factory=ChainConfig)
     high_level: HighLevelConfig = Field(default_factory=HighLevelConfig)

@@ -169,7 +169,9 @@ class _PlanInputs:
 
 def merge_groups(lengths: list[int], min_steps: int) -> list[list[int]]:
     """Consecutive leaves grouped into options: a group grows by the next leaf until it spans
-    at least ``min_steps`` steps; a short group left at the end joins the one before it.
+    at least ``min_steps`` steps. A short group at the end stays as it is: joined to the group
+    before it, the option would end on the short leaf's termination (the final stop, which
+    gates no travel) and stop short of the goal (1 training seed: goal 0.48 against 0.73).
 
     ``lengths`` are the leaves' steps in the reference demo, in chain order; the result
     lists each group's positions in it. ``min_steps`` 0 or 1 leaves every leaf alone.
@@ -183,8 +185,6 @@ def merge_groups(lengths: list[int], min_steps: int) -> list[list[int]]:
         else:
             groups.append([i])
             span = length
-    if len(groups) > 1 and span < min_steps:
-        groups[-2].extend(groups.pop())
     return groups
 
 

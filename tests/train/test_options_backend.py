@@ -311,11 +311,12 @@ def test_short_leaves_merge_into_runs_of_at_least_merge_below_steps() -> None:
 
     assert merge_groups([10, 3, 12, 4], 0) == [[0], [1], [2], [3]]
     assert merge_groups([10, 3, 12, 4], 1) == [[0], [1], [2], [3]]
-    # a short leaf joins the one after it; the short last one joins the group before it
-    assert merge_groups([10, 3, 12, 4], 5) == [[0], [1, 2, 3]]
-    assert merge_groups([10, 3, 12, 6], 5) == [[0], [1, 2], [3]]
+    # a short leaf joins the one after it; a short last one has none and stays alone
+    assert merge_groups([10, 3, 12, 4], 5) == [[0], [1, 2], [3]]
+    assert merge_groups([10, 3, 1, 12, 6], 5) == [[0], [1, 2, 3], [4]]
     assert merge_groups([2, 2, 2, 9], 5) == [[0, 1, 2], [3]]
-    assert merge_groups([3], 5) == [[0]]  # nothing to merge with: the leaf stays an option
+    assert merge_groups([9, 2, 2], 5) == [[0], [1, 2]]
+    assert merge_groups([3], 5) == [[0]]
     assert merge_groups([], 5) == []
 
 
@@ -326,22 +327,27 @@ def test_merged_leaves_train_as_one_option_recorded_in_every_leaf(tmp_path: Path
     alone = OptionsBackend(config.model_copy(update={"merge_below": 0})).plan(ctx).options
     lengths = {p.node.id: p.node.end - p.node.start for p in alone}
     assert lengths == {"1": 10, "2": 8, "3": 8, "4": 8}
-    # "2" (8 steps) joins "3"; "4", short and last, joins them: one option from 2's start to
-    # 4's end, with 4's reward and termination
-    assert [(p.node.id, p.covers) for p in planned.options] == [("1", []), ("4", ["2", "3", "4"])]
+    # "2" (8 steps) joins "3": one option from 2's start to 3's end, with 3's reward and
+    # termination; "4", short and last, stays alone
+    assert [(p.node.id, p.covers) for p in planned.options] == [
+        ("1", []),
+        ("3", ["2", "3"]),
+        ("4", []),
+    ]
     merged, (two, three, four) = planned.options[1], alone[1:]
-    assert (merged.node.start, merged.node.end) == (two.node.start, four.node.end)
+    assert (merged.node.start, merged.node.end) == (two.node.start, three.node.end)
     assert (merged.spec.reward, merged.spec.termination) == (
-        four.spec.reward,
-        four.spec.termination,
+        three.spec.reward,
+        three.spec.termination,
     )
-    assert merged.spec.step_limit == sum(p.spec.step_limit for p in (two, three, four))
+    assert merged.spec.step_limit == two.spec.step_limit + three.spec.step_limit
     np.testing.assert_array_equal(merged.spec.start_states, two.spec.start_states)
-    # the option drives what any of the leaves' demo commands (boom, telescope, cabin)
-    masks = [p.spec.action_mask for p in (two, three, four)]
+    np.testing.assert_array_equal(planned.options[2].spec.start_states, four.spec.start_states)
+    # the option drives what either leaf's demo commands (boom and telescope)
+    masks = [p.spec.action_mask for p in (two, three)]
     assert merged.spec.action_mask is not None and all(m is not None for m in masks)
     np.testing.assert_array_equal(merged.spec.action_mask, np.maximum.reduce(masks))
-    assert len(merged.bc_actions) > len(four.bc_actions)
+    assert len(merged.bc_actions) > len(three.bc_actions)
 
 
 def test_a_drive_option_may_steer_the_axles_it_drives(tmp_path: Path) -> None:

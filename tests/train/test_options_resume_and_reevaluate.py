@@ -145,13 +145,13 @@ def test_a_merged_option_is_recorded_on_its_leaves_and_reevaluates(tmp_path: Pat
     ctx = make_demo_context(tmp_path, config)
     backend = OptionsBackend(config)
     out = backend.run(ctx)
-    assert isinstance(out.data, TrainData) and out.data.options == ["1", "4"]
+    assert isinstance(out.data, TrainData) and out.data.options == ["1", "3", "4"]
     payloads = out.node_payloads["demo_000"]
-    assert payloads["4"].leaves == ["2", "3", "4"] and payloads["4"].trained
-    for leaf_id in ("2", "3"):
-        assert not payloads[leaf_id].trained and payloads[leaf_id].merged_into == "4"
-        assert "covered by option 4" in (payloads[leaf_id].skipped or "")
-    assert out.metrics["options_merged"] == {"4": ["2", "3", "4"]}
+    assert payloads["3"].leaves == ["2", "3"] and payloads["3"].trained
+    assert not payloads["2"].trained and payloads["2"].merged_into == "3"
+    assert "covered by option 3" in (payloads["2"].skipped or "")
+    assert payloads["4"].leaves is None and payloads["4"].trained
+    assert out.metrics["options_merged"] == {"3": ["2", "3"]}
     tree = ctx.upstream(SegmentData).demos["demo_000"].tree
     for node_id, payload in payloads.items():
         tree.find(node_id).option = payload
@@ -160,14 +160,14 @@ def test_a_merged_option_is_recorded_on_its_leaves_and_reevaluates(tmp_path: Pat
     chain = load_option_controllers(ctx, config, ctx.env_config.model_dump())["chain"]
     library = chain.runner.library
     limits = {e.node_id: e.step_limit for e in library.entries}
-    assert limits["4"] == payloads["4"].step_limit
-    assert limits["4"] == sum(tree.find(i).reward.step_limit for i in ("2", "3", "4"))
+    assert limits["3"] == payloads["3"].step_limit
+    assert limits["3"] == sum(tree.find(i).reward.step_limit for i in ("2", "3"))
     settings = ReevaluationSettings(protocol_named("stepping-v1"), 2, 9000)
     evaluated = reevaluate(ctx, backend, settings, "eval-1").controllers["chain"]
-    assert set(evaluated.summary.links) <= {"1", "4"}
+    assert set(evaluated.summary.links) <= {"1", "3", "4"}
     # arter show names the merge on both sides
     text, shown = StringIO(), Tree("trees")
     node_tree(tree, shown)
     Console(file=text, width=300).print(shown)
-    assert "one option over leaves 2, 3, 4" in text.getvalue()
-    assert "not trained: covered by option 4" in text.getvalue()
+    assert "one option over leaves 2, 3" in text.getvalue()
+    assert "not trained: covered by option 3" in text.getvalue()
