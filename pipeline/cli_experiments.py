@@ -149,11 +149,20 @@ def compare(
         float | None,
         typer.Option("--obstacle-height", help="Use the re-evaluations at this box height (m)."),
     ] = None,
+    seed_offset: Annotated[
+        int | None,
+        typer.Option(
+            "--seed-offset",
+            min=0,
+            help="Use the re-evaluations whose episode seeds started at K (a run evaluated on "
+            "two seed sets, e.g. the selection seeds and fresh ones).",
+        ),
+    ] = None,
 ) -> None:
     """One row per configuration over its seeds: n, mean and 95 % interval, IQM, min, max."""
     from pipeline.compare import compare_sources, format_table, plot_comparison
 
-    table = compare_sources(sources, metric or ["task_success.chain"], obstacle_height)
+    table = compare_sources(sources, metric or ["task_success.chain"], obstacle_height, seed_offset)
     if as_json:
         sys.stdout.write(json.dumps(table.model_dump(mode="json")) + "\n")
     else:

@@ -122,12 +122,16 @@ def _lookup(value: Any, path: str) -> Any:
 
 
 def metric_value(
-    loaded: LoadedManifest, metric: str, obstacle_height: float | None = None
+    loaded: LoadedManifest,
+    metric: str,
+    obstacle_height: float | None = None,
+    seed_offset: int | None = None,
 ) -> tuple[float | None, str | None]:
     """The manifest's value of ``metric``, and the protocol digest it was measured under.
 
     Without a ``stage:`` prefix the value comes from the latest re-evaluation at
-    ``obstacle_height`` (default: the manifest's own box).
+    ``obstacle_height`` (default: the manifest's own box), and with ``seed_offset`` the
+    latest of those whose episode seeds started there.
     """
     stage, sep, path = metric.partition(":")
     if not sep:  # the latest re-evaluation of the trained agents
@@ -136,7 +140,10 @@ def metric_value(
             obstacle_height if obstacle_height is not None else loaded.manifest.env.obstacle.height
         )
         chosen = [
-            e for e in (train.evaluations if train else []) if abs(e.obstacle_height - box) < 1e-9
+            e
+            for e in (train.evaluations if train else [])
+            if abs(e.obstacle_height - box) < 1e-9
+            and (seed_offset is None or e.seed_offset == seed_offset)
         ]
         if not chosen:
             return None, None
@@ -203,7 +210,10 @@ def _refuse_mixed_protocols(protocols: dict[str, set[str]]) -> None:
 
 
 def compare_sources(
-    paths: list[Path], metrics: list[str], obstacle_height: float | None = None
+    paths: list[Path],
+    metrics: list[str],
+    obstacle_height: float | None = None,
+    seed_offset: int | None = None,
 ) -> ComparisonTable:
     sources, problems = collect_sources(paths)
     if not sources:
@@ -221,7 +231,7 @@ def compare_sources(
             values: dict[str, float] = {}
             missing = []
             for source in members:
-                value, protocol = metric_value(source.loaded, metric, obstacle_height)
+                value, protocol = metric_value(source.loaded, metric, obstacle_height, seed_offset)
                 if value is None:
                     missing.append(source.name)
                     continue

@@ -101,3 +101,22 @@ def test_a_sweep_evaluates_each_child_once_per_request(finished: Path) -> None:
     _evaluate(finished, request, lambda _: None)  # a resumed sweep: nothing new to do
     evaluations = load_manifest(finished).manifest.results.train.evaluations
     assert [(e.id, e.obstacle_height) for e in evaluations] == [("eval-1", 0.8), ("eval-2", 0.7)]
+
+
+def test_compare_reads_the_evaluation_of_the_seed_set_it_is_asked_for(finished: Path) -> None:
+    from pipeline.compare import compare_sources
+
+    reevaluate_manifest(finished, 4, 9000, log=lambda _: None)  # seeds 9000-9003: 2 of 4 win
+    reevaluate_manifest(finished, 3, 9101, log=lambda _: None)  # seeds 9101-9103: 1 of 3 win
+    rows = {
+        offset: compare_sources([finished], ["task_success.chain"], seed_offset=offset).rows[0]
+        for offset in (None, 9000, 9101, 5)
+    }
+
+    def value(offset: int | None) -> float:
+        (only,) = rows[offset].values.values()
+        return only
+
+    assert value(None) == value(9101) == pytest.approx(1 / 3)  # by default the latest
+    assert value(9000) == 0.5
+    assert rows[5].n == 0 and rows[5].missing  # no such evaluation: missing, never zero
