@@ -30,6 +30,7 @@ import argparse
 import json
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -107,17 +108,14 @@ def layer_errors(
     missed boundaries per true phase they start (:func:`evaluation.layer_errors`)."""
     totals: list[dict[str, dict[str, int]]] = []
     for layer in range(1, 4):
-        summed: dict[str, dict[str, int]] = {"false_positives": {}, "missed": {}}
+        summed = {"false_positives": Counter[str](), "missed": Counter[str]()}
         for demo in data.demos:
-            if demo.ground_truth is None:
-                continue
-            tree = segmented.demos[demo.demo_id].tree
-            for kind, counts in evaluation.layer_errors(
-                tree, demo.ground_truth, layer, margin
-            ).items():
-                for node_id, count in counts.items():
-                    summed[kind][node_id] = summed[kind].get(node_id, 0) + count
-        totals.append(summed)
+            if demo.ground_truth is not None:
+                tree = segmented.demos[demo.demo_id].tree
+                errors = evaluation.layer_errors(tree, demo.ground_truth, layer, margin)
+                for kind, counts in errors.items():
+                    summed[kind].update(counts)
+        totals.append({kind: dict(counts) for kind, counts in summed.items()})
     return totals
 
 
@@ -129,13 +127,12 @@ def breakdown_lines(runs: list[dict[str, Any]], layer: int) -> list[str]:
             mine = [r for r in runs if r["condition"] == condition and r["preset"] == preset]
             demos = sum(r["scored_demos"] for r in mine)
             for kind in ("false_positives", "missed"):
-                counts: dict[str, int] = {}
+                counts = Counter[str]()
                 for r in mine:
-                    for node_id, n in r["errors"][layer - 1][kind].items():
-                        counts[node_id] = counts.get(node_id, 0) + n
+                    counts.update(r["errors"][layer - 1][kind])
                 shown = ", ".join(
                     f"{node_id} {n / demos:.1f}"
-                    for node_id, n in sorted(counts.items(), key=lambda kv: -kv[1])
+                    for node_id, n in counts.most_common()
                     if n / demos >= 0.1
                 )
                 label = "split inside" if kind == "false_positives" else "missed start of"

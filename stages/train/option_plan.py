@@ -32,7 +32,7 @@ from stages.train.demos import (
 from stages.train.option_env import OptionSpec, active_joints_mask, posture_targets
 from stages.train.option_training import OptionTrainingResult
 from stages.train.seeds import OptionsSeeds
-from stages.types import DemoRecord, NodeReward, SegmentNode
+from stages.types import DemoRecord, SegmentNode
 
 
 @dataclass
@@ -188,15 +188,15 @@ def merge_groups(lengths: list[int], min_steps: int) -> list[list[int]]:
     return groups
 
 
-def _option_plan(
-    inputs: _PlanInputs, ks: list[int], covered: list[SegmentNode], reward: NodeReward
-) -> OptionPlan:
+def _option_plan(inputs: _PlanInputs, ks: list[int], covered: list[SegmentNode]) -> OptionPlan:
     """The option of the consecutive leaves ``covered`` (numbers ``ks`` among the tree's
     leaves; usually one). Several leaves make one option from the first one's start to the
     last one's end, with the last one's reward and termination (it ends where its successor
     starts) and the sum of their step limits."""
     cfg, arrays, others = inputs.cfg, inputs.arrays, inputs.others
     first, leaf = covered[0], covered[-1]
+    reward = leaf.reward
+    assert reward is not None, f"leaf {leaf.id} was planned without a reward"
     k0, k1 = ks[0], ks[-1]
     if len(covered) > 1:
         leaf = leaf.model_copy(update={"start": first.start, "t_start": first.t_start})
@@ -296,9 +296,7 @@ def plan_options(ctx: StageContext, cfg: OptionsTrainConfig) -> OptionsPlan:
     lengths = [leaves[k].end - leaves[k].start for k in trainable]
     for group in merge_groups(lengths, cfg.merge_below):
         ks = [trainable[i] for i in group]
-        covered = [leaves[k] for k in ks]
-        assert covered[-1].reward is not None
-        option = _option_plan(inputs, ks, covered, covered[-1].reward)
+        option = _option_plan(inputs, ks, [leaves[k] for k in ks])
         option.index = len(options)
         options.append(option)
     if not options:
