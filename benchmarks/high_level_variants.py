@@ -50,11 +50,18 @@ VARIANTS = (
 
 
 def _manifests(paths: list[str]) -> list[Path]:
+    """Manifests named one by one, and a sweep folder's children as its sweep.json lists them
+    (other JSON files kept beside them, such as saved evaluations, are not manifests)."""
+    from pipeline.sweep import load_spec
+
     out: list[Path] = []
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            out.extend(sorted((path / "children").glob("*.json")))
+            spec = load_spec(path)
+            if spec is None:
+                raise SystemExit(f"error: {path}: a folder without sweep.json")
+            out.extend(path / c.manifest for c in spec.children)
         else:
             out.append(path)
     return out

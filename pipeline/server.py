@@ -25,14 +25,23 @@ The server takes 10-20 s to answer on a 2-core machine (longer on a fresh databa
 on one core. ``while_starting`` runs the caller's own start-up work (``arter run`` imports
 Prefect's client and the flows, about 4 s) in that time: the server's URL is exported as soon
 as its process is started, so what the caller imports then already reads it.
+
+A fresh database costs the server its migrations (about 6 s more than an existing one here).
+The first fresh start therefore keeps a copy of its migrated, still empty database as a
+template (``<cache>/prefect-<version>.db``; the cache is ``$ARTER_CACHE_DIR``, else
+``$XDG_CACHE_HOME/arter``, else ``~/.cache/arter``), and later fresh homes start from a copy
+of it. It is keyed by Prefect's version, whose migrations it holds, and skipped when the
+database is not the default SQLite file in ``PREFECT_HOME``.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import shutil
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -64,6 +73,61 @@ def api_healthy(api_url: str, timeout: float = 2.0) -> bool:
         return False
 
 
+#: Settings that move the server's database away from ``PREFECT_HOME/prefect.db``.
+DATABASE_URL_SETTINGS = (
+    "PREFECT_SERVER_DATABASE_CONNECTION_URL",
+    "PREFECT_API_DATABASE_CONNECTION_URL",
+)
+DATABASE_FILE = "prefect.db"
+
+
+def database_template() -> Path | None:
+    """Where the migrated empty database of this Prefect version is kept, or None when the
+    server's database is configured elsewhere."""
+    if any(os.environ.get(name) for name in DATABASE_URL_SETTINGS):
+        return None
+    cache = os.environ.get("ARTER_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+        "arter",
+    )
+    return Path(cache) / f"prefect-{importlib.metadata.version('prefect')}.db"
+
+
+def _start_from_template(home: Path, template: Path | None) -> bool:
+    """Copy the template into a home that has no database yet; True when it did."""
+    target = home / DATABASE_FILE
+    if template is None or target.exists() or not template.is_file():
+        return False
+    try:
+        partial = target.with_suffix(".db.partial")
+        shutil.copyfile(template, partial)
+        partial.replace(target)
+    except OSError:
+        return False
+    return True
+
+
+def _keep_as_template(database: Path, template: Path) -> None:
+    """Snapshot a just-migrated database as the template (atomically; best effort: the
+    template only saves time, so a read-only cache or a locked file leaves things as they
+    were)."""
+    try:
+        template.parent.mkdir(parents=True, exist_ok=True)
+        partial = template.with_name(f"{template.name}.{os.getpid()}.partial")
+        source = sqlite3.connect(database)
+        try:
+            copy = sqlite3.connect(partial)
+            try:
+                source.backup(copy)  # consistent even while the server holds the file
+            finally:
+                copy.close()
+        finally:
+            source.close()
+        partial.replace(template)
+    except (OSError, sqlite3.Error):
+        return
+
+
 class LocalPrefectServer:
     """Context manager: a loopback Prefect server unless PREFECT_API_URL is already set."""
 
@@ -85,6 +149,7 @@ class LocalPrefectServer:
         self.api_url: str | None = None
         self.ui_url: str | None = None
         self.started = False
+        self.from_template = False  # the database was copied from the migrated template
         self.startup_s = 0.0
         self._process: subprocess.Popen[bytes] | None = None
         self._home: Path | None = None
@@ -106,6 +171,9 @@ class LocalPrefectServer:
         else:
             self._home = Path(tempfile.mkdtemp(prefix="arter-prefect-"))
         self._log = self._home / "server.log"
+        template = database_template()
+        fresh = not (self._home / DATABASE_FILE).exists()
+        self.from_template = fresh and _start_from_template(self._home, template)
         port = self.port or free_port()
         api_url = f"http://127.0.0.1:{port}/api"
         ui = "true" if self.ui else "false"
@@ -148,6 +216,9 @@ class LocalPrefectServer:
             self._restore_env()
             self._cleanup()
             raise
+        if fresh and not self.from_template and template is not None:
+            # healthy means migrated; no flow has run on it yet
+            _keep_as_template(self._home / DATABASE_FILE, template)
         self.api_url = api_url
         self.ui_url = ui_url
         self.started = True

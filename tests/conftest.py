@@ -10,11 +10,14 @@ their own. MuJoCo renders headless with EGL unless told otherwise.
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Iterator
 
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# the Prefect database template (pipeline.server) goes to a cache of this test run only
+os.environ["ARTER_CACHE_DIR"] = tempfile.mkdtemp(prefix="arter-test-cache-")
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,7 @@ import pytest
 
 from pipeline.execute import run_stage
 from pipeline.fingerprint import stage_states
-from pipeline.server import LocalPrefectServer, api_healthy
+from pipeline.server import LocalPrefectServer, api_healthy, database_template
 from pipeline.store import load_manifest
 
 from .arter_test_helpers import REPO, manifest_dict, subprocess_env, write_manifest_file
@@ -36,6 +36,23 @@ def test_local_server_starts_on_loopback_and_stops(monkeypatch, tmp_path: Path) 
     assert not api_healthy(server.api_url, timeout=1.0)
     assert (home / "server.log").is_file()
     assert list(home.glob("*.db"))  # the run's database persists in the run folder
+
+
+@pytest.mark.slow
+def test_a_fresh_home_starts_from_the_migrated_template(monkeypatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("PREFECT_API_URL", raising=False)
+    monkeypatch.setenv("ARTER_CACHE_DIR", str(tmp_path / "cache"))
+    template = database_template()
+    assert template is not None and template.parent == tmp_path / "cache"
+    with LocalPrefectServer(home=tmp_path / "first") as first:
+        assert not first.from_template
+    assert template.is_file()  # kept from the first fresh start
+    with LocalPrefectServer(home=tmp_path / "second") as second:
+        assert second.from_template and api_healthy(second.api_url or "", timeout=15.0)
+    with LocalPrefectServer(home=tmp_path / "second") as again:
+        assert not again.from_template  # an existing database is never replaced
+    monkeypatch.setenv("PREFECT_SERVER_DATABASE_CONNECTION_URL", "postgresql+asyncpg://x/y")
+    assert database_template() is None
 
 
 @pytest.mark.slow
