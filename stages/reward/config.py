@@ -113,11 +113,25 @@ class DemoRewardConfig(StageSettings):
         "base_x joins its reward and gates its termination, whatever its share of the demo's range "
         "(null: only by that share).",
     )
+    centring_weight: float = Field(
+        0.0,
+        ge=0,
+        le=20,
+        description="Drives (see travel_gate) also earn progress toward the slab's centre line "
+        "(y = 0): each metre the chassis comes closer to it is worth this many metres of the "
+        "drive's forward travel, each metre it drifts away costs as much (0: off).",
+    )
     step_limit_factor: float = Field(
         2.0, ge=1, le=10, description="Step limit = factor x segment length + slack."
     )
     step_limit_slack: int = Field(10, ge=0, le=1000)
     validation: ValidationSettings = Field(default_factory=ValidationSettings)
+
+    @model_validator(mode="after")
+    def _check_centring(self) -> DemoRewardConfig:
+        if self.centring_weight > 0 and self.travel_gate is None:
+            raise ValueError("centring_weight: needs travel_gate, which says which segments drive")
+        return self
 
 
 class TransformersRewardConfig(StageSettings):

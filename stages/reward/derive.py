@@ -7,7 +7,8 @@ radians compare), and writes three things in the safe expression language:
 - reward: per-step progress toward the segment's end values,
   ``sum_i w_i * (|prev_f_i - T_i| - |f_i - T_i|)`` with ``w_i = scale / (n |dF_i|)`` so
   the demonstrated segment earns about ``scale``, minus a small penalty on tilt *rates*
-  (``base_wx``, ``base_wy``: shaking, not a tilt the segment may need);
+  (``base_wx``, ``base_wy``: shaking, not a tilt the segment may need) and, for drives
+  with ``centring_weight``, plus progress toward the slab's centre line;
 - termination: every gating feature within tolerance of its end value, or past it in the
   demonstrated direction (``termination_mode``, default "reached", whose gates latch: see
   :mod:`stages.reward.termination`); a segment whose chassis travels ``travel_gate`` metres
@@ -213,6 +214,9 @@ def derive_reward(
             )
         targets[name], tolerances[name], changes[name] = target, tolerance, round(change, 4)
 
+    centring = _centring_term(travel, len(chosen), index, config)
+    if centring:
+        terms.append(centring)
     stability = _stability_term(seg, index, config)
     expression = " + ".join(terms) + (f" - {stability}" if stability else "")
     return DerivedReward(
@@ -259,6 +263,28 @@ def _travel(
     if gate is None:
         return None
     return next((r for r in ranked if r[0] == "base_x" and abs(r[2]) >= gate), None)
+
+
+def _centring_term(
+    travel: tuple[str, float, float] | None,
+    n_chosen: int,
+    index: dict[str, int],
+    config: DemoRewardConfig,
+) -> str:
+    """A drive's progress toward the slab's centre line, ``w*(|prev_base_y| - |base_y|)``.
+
+    ``w`` is ``centring_weight`` times the drive's weight per metre of travel along x, so the
+    term pays for coming back toward y = 0 (and charges for drifting away) in the same coin as
+    the drive itself. The demonstrations' start spread leaves the machine up to ~0.4 m off the
+    centre line and its heading a little off, which an 8 m drive turns into a departure off the
+    slab's side; the demo's own lateral path is no target (it wanders; see
+    ``is_configuration_feature``), the centre line is.
+    """
+    if config.centring_weight == 0 or travel is None or "base_y" not in index:
+        return ""
+    per_metre = config.progress_scale / (n_chosen * abs(travel[2]))
+    weight = config.centring_weight * per_metre
+    return f"{number(weight)}*(abs(prev_base_y) - abs(base_y))"
 
 
 def _stability_term(seg: np.ndarray, index: dict[str, int], config: DemoRewardConfig) -> str:

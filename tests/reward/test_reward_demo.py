@@ -202,6 +202,40 @@ def test_a_drive_of_a_metre_or_more_gates_the_termination_whatever_its_share():
     assert "base_x" not in derive_reward(short, NAMES, 10, 15, DemoRewardConfig()).termination
 
 
+def test_centring_pays_a_drive_for_coming_back_to_the_centre_line_in_travel_units():
+    frames = np.zeros((41, len(NAMES)))
+    idx = {n: i for i, n in enumerate(NAMES)}
+    frames[:, idx["base_x"]] = np.linspace(0, 20, 41)  # 2.5 m in segment [10, 15)
+    frames[:, idx["base_y"]] = 0.4
+    plain = derive_reward(frames, NAMES, 10, 15, DemoRewardConfig(stability_weight=0.0))
+    config = DemoRewardConfig(stability_weight=0.0, centring_weight=2.0)
+    centred = derive_reward(frames, NAMES, 10, 15, config)
+    assert "base_y" not in plain.expression and "base_y" not in centred.features
+    assert centred.termination == plain.termination  # shaping only, no new gate
+    reward = compile_expression(centred.expression)
+    prev = frames[12].copy()
+    inward, outward, forward = prev.copy(), prev.copy(), prev.copy()
+    inward[idx["base_y"]] = 0.3  # 0.1 m closer to y = 0
+    outward[idx["base_y"]] = 0.5
+    forward[idx["base_x"]] += 0.1
+    # a metre toward the centre line is worth centring_weight metres of forward travel
+    assert reward(inward, prev) == pytest.approx(2.0 * reward(forward, prev), rel=1e-3)
+    assert reward(outward, prev) == pytest.approx(-reward(inward, prev), rel=1e-3)
+    # on the other side of the centre line it pays the same way
+    mirrored, mirrored_prev = inward.copy(), prev.copy()
+    mirrored[idx["base_y"]], mirrored_prev[idx["base_y"]] = -0.3, -0.4
+    assert reward(mirrored, mirrored_prev) == pytest.approx(reward(inward, prev), rel=1e-3)
+    # an arm segment without travel gets no centring term
+    frames[:, idx["q_boom"]] = np.r_[np.zeros(20), np.linspace(0, 1.5, 21)]
+    frames[:, idx["base_x"]] = 0.0
+    assert "base_y" not in derive_reward(frames, NAMES, 20, 30, config).expression
+
+
+def test_centring_needs_the_travel_gate():
+    with pytest.raises(ValueError, match="centring_weight: needs travel_gate"):
+        DemoRewardConfig(centring_weight=1.0, travel_gate=None)
+
+
 def test_a_joint_that_moves_a_large_share_joins_the_pose_beyond_max_features():
     frames = np.zeros((41, len(NAMES)))
     idx = {n: i for i, n in enumerate(NAMES)}
