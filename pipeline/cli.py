@@ -251,6 +251,8 @@ def _reevaluate(
             f"{name}: goal {s.success_rate:.2f}, crossed {s.crossed_rate:.2f}, "
             f"falls {s.fall_rate:.2f}, progress {s.progress_mean:.2f}"
         )
+        if s.failures_by_last_option and s.links:
+            typer.echo(f"  missed the goal, by the option that ran last: {s.failure_line()}")
 
 
 @app.command("check-reward")

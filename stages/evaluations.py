@@ -65,6 +65,20 @@ class EpisodeSummary(Payload):
     links: dict[str, LinkRate] = Field(
         default_factory=dict, description="Per option (chain controllers): started, reached."
     )
+    failures_by_last_option: dict[str, dict[str, int]] = Field(
+        default_factory=dict,
+        description="Episodes that missed the goal, by the option running when they ended "
+        "('-' for a flat policy), then by why they ended.",
+    )
+
+    def failure_line(self) -> str:
+        """``failures_by_last_option`` as text, most failures first:
+        ``3.2.2 fell 6, collision 1; 3.3 controller_done 2``."""
+        ranked = sorted(self.failures_by_last_option.items(), key=lambda kv: -sum(kv[1].values()))
+        return "; ".join(
+            f"{option} " + ", ".join(f"{reason} {n}" for reason, n in sorted(by.items()))
+            for option, by in ranked
+        )
 
 
 class EpisodeOutcome(Payload):
@@ -81,6 +95,9 @@ class EpisodeOutcome(Payload):
         0, ge=0, description="Options that ran out of steps instead of reaching their end."
     )
     lateral_offset_max: float | None = Field(None, description="Largest |base_y| (m) reached.")
+    end_x: float | None = Field(None, description="base_x (m) when the episode ended.")
+    end_y: float | None = Field(None, description="base_y (m) when it ended; y = 0 is the centre.")
+    last_option: str | None = Field(None, description="The option running when it ended.")
 
 
 class ControllerEvaluation(Payload):

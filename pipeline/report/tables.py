@@ -225,13 +225,35 @@ def chain_links(manifest: ManifestBase) -> Table | None:
     links = result.metrics.get("chain_links")
     if not isinstance(links, Mapping) or not links:
         return None
+    lost = result.metrics.get("chain_failures")
+    lost = lost if isinstance(lost, Mapping) else {}
     rows: list[list[Cell]] = [
-        [name, link.get("started"), _number(link.get("reached")), _missed_gates(link)]
+        [
+            name,
+            link.get("started"),
+            _number(link.get("reached")),
+            _missed_gates(link),
+            _lost_here(lost.get(name)),
+        ]
         for name, link in links.items()
         if isinstance(link, Mapping)
     ]
-    columns = ["option", "started", "reached", "gates missed (runs, median shortfall)"]
+    columns = [
+        "option",
+        "started",
+        "reached",
+        "gates missed (runs, median shortfall)",
+        "episodes lost while it ran",
+    ]
     return Table("Per-link success along the chain", columns, rows)
+
+
+def _lost_here(by_reason: Any) -> str:
+    """``fell 3, collision 1``: the evaluation episodes that ended without the goal while this
+    option ran (runs recorded before this was kept: empty)."""
+    if not isinstance(by_reason, Mapping):
+        return ""
+    return ", ".join(f"{reason} {n}" for reason, n in sorted(by_reason.items()))
 
 
 def _missed_gates(link: Mapping[str, Any]) -> str:

@@ -4,8 +4,9 @@ Owns: running a controller (anything with ``reset(env)``, ``act(obs, env) -> act
 None`` and optionally ``links`` and ``end(reason)``) for N seeded episodes of a
 :class:`~stages.train.option_env.StartStateEnv`; per episode the outcome (goal reached,
 termination reason, falls, collisions), the progress toward the goal, whether the robot
-crossed the obstacle, the task return and, for option controllers, the per-link success
-along the chain; the summary over episodes; and an MP4 of the best episode (re-run with
+crossed the obstacle, the task return, where it ended and, for option controllers, the
+per-link success along the chain and the option that ran last; the summary over episodes
+(with the failed episodes by the option that ran last); and an MP4 of the best episode (re-run with
 rendering, which the seeded reset and deterministic policies make identical);
 :func:`evaluate_controller` runs it with a manifest's evaluation settings.
 """
@@ -88,8 +89,9 @@ def run_episode(
             break
     else:
         reason = "max_steps"
-    x_end = _raw(env, "base_x")
+    x_end, y_end = _raws(env, "base_x", "base_y")
     success = reason in GOAL_REASONS
+    links = list(getattr(controller, "links", []))
     return {
         "seed": seed,
         "success": bool(success),
@@ -102,8 +104,11 @@ def run_episode(
         "fell": reason in FAILURE_REASONS and "collision" not in str(reason),
         "collision": "collision" in str(reason),
         "lateral_offset_max": lateral,
-        "lateral_offset_end": abs(_raw(env, "base_y")),
-        "links": list(getattr(controller, "links", [])),
+        "lateral_offset_end": abs(y_end),
+        "end_x": x_end,
+        "end_y": y_end,
+        "last_option": links[-1]["option"] if links else None,
+        "links": links,
     }
 
 
@@ -125,6 +130,7 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "lateral_offset_at_goal_max": max(
             (e["lateral_offset_end"] for e in episodes if e["success"]), default=None
         ),
+        "failures_by_last_option": failures_by_last_option(episodes),
     }
     links: dict[str, list[bool]] = {}
     shortfalls: dict[str, dict[str, list[float]]] = {}
@@ -146,6 +152,18 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 for gate, v in sorted(gates.items(), key=lambda kv: -len(kv[1]))
             }
     return summary
+
+
+def failures_by_last_option(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Episodes that missed the goal, by the option running when they ended and why they
+    ended (a flat policy's episodes count under ``-``): where along the chain the task is
+    lost, and how (off the slab, a collision, the chain ran out short of the goal)."""
+    out: dict[str, dict[str, int]] = {}
+    for e in episodes:
+        if not e["success"]:
+            by_reason = out.setdefault(e.get("last_option") or "-", {})
+            by_reason[str(e["reason"])] = by_reason.get(str(e["reason"]), 0) + 1
+    return out
 
 
 def _count(values: Sequence[str]) -> dict[str, int]:

@@ -141,6 +141,7 @@ def _metrics(
         "progress": each("progress_mean"),
         "falls": each("fall_rate"),
         "chain_links": results.chain["summary"].get("links", {}),
+        "chain_failures": results.chain["summary"].get("failures_by_last_option", {}),
         "chain_passes": run.chain_passes,
         "env_steps": {
             "options": run.option_steps,

@@ -83,6 +83,9 @@ def _outcomes(episodes: list[dict[str, Any]]) -> list[EpisodeOutcome]:
             fell=e["fell"],
             missed_links=sum(1 for link in e["links"] if not link["reached"]),
             lateral_offset_max=e.get("lateral_offset_max"),
+            end_x=e.get("end_x"),
+            end_y=e.get("end_y"),
+            last_option=e.get("last_option"),
         )
         for e in episodes
     ]

@@ -215,6 +215,7 @@ def test_task_success_reads_per_controller_dicts_and_single_numbers(tmp_path: Pa
                 "missed_gates": {"q_boom > 0.4": {"runs": 2, "shortfall_median": 0.03}},
             },
         },
+        chain_failures={"2": {"fell": 1, "collision": 1}},
     )
     path.write_text(json.dumps(raw))
     manifest = load_manifest(path).manifest
@@ -223,7 +224,10 @@ def test_task_success_reads_per_controller_dicts_and_single_numbers(tmp_path: Pa
     assert both.rows == [["chain", 0.5, 1.0, 0.9, 0.0], ["ppo", 0.0, 0.0, 0.1, None]]
     links = tables.chain_links(manifest)
     assert links is not None
-    assert links.rows == [["1", 4, 0.75, ""], ["2", 4, 0.5, "q_boom > 0.4 (2x, 0.03 short)"]]
+    assert links.rows == [
+        ["1", 4, 0.75, "", ""],
+        ["2", 4, 0.5, "q_boom > 0.4 (2x, 0.03 short)", "collision 1, fell 1"],
+    ]
     metrics["chain_links"] = "not a table"
     path.write_text(json.dumps(raw))
     assert tables.chain_links(load_manifest(path).manifest) is None  # another shape: no table

@@ -226,6 +226,30 @@ def test_episodes_report_how_far_the_robot_strayed_from_the_slab_centre(cloned) 
     assert summary["lateral_offset_at_goal_max"] == (y_end if episode["success"] else None)
 
 
+def test_failed_episodes_are_counted_by_the_option_that_ran_last(cloned) -> None:
+    from stages.evaluations import EpisodeSummary
+    from stages.train.evaluation import run_episode, summarize
+
+    library, task_env, _, _ = cloned
+    episode = run_episode(task_env, ChainController(library), seed=3, max_steps=400)
+    raw = task_env.base.raw_features()
+    assert episode["end_x"] == pytest.approx(raw[task_env.base.features["base_x"]])
+    assert episode["end_y"] == pytest.approx(raw[task_env.base.features["base_y"]])
+    assert episode["last_option"] == episode["links"][-1]["option"]
+    lost = {**episode, "success": False, "reason": "fell", "last_option": "3"}
+    summary = summarize([lost, lost, {**lost, "reason": "collision"}, {**lost, "success": True}])
+    assert summary["failures_by_last_option"] == {"3": {"fell": 2, "collision": 1}}
+    flat = summarize([{**lost, "last_option": None}])  # a flat policy has no options
+    assert flat["failures_by_last_option"] == {"-": {"fell": 1}}
+    line = EpisodeSummary.model_validate(
+        {
+            **summary,
+            "failures_by_last_option": {"3": {"fell": 2}, "4": {"fell": 1, "time_limit": 2}},
+        }
+    ).failure_line()
+    assert line == "4 fell 1, time_limit 2; 3 fell 2"
+
+
 def test_a_link_that_runs_out_of_steps_says_which_gate_it_missed_and_by_how_much(
     cloned,
 ) -> None:

@@ -111,6 +111,10 @@ def test_saved_agents_reevaluate_on_fresh_seeded_episodes(tmp_path: Path) -> Non
     chain = first.controllers["chain"]
     assert chain.summary.links and set(chain.summary.links) <= {"1", "2", "3", "4"}
     assert all(e.missed_links <= 4 for e in chain.episodes)
+    assert all(e.last_option in chain.summary.links and e.end_x is not None for e in chain.episodes)
+    lost = sum(sum(by.values()) for by in chain.summary.failures_by_last_option.values())
+    assert lost == sum(not e.success for e in chain.episodes)
+    assert all(e.last_option is None for e in first.controllers["ppo"].episodes)
     assert first.protocol == "stepping-v1" and first.protocol_digest == protocol.digest()
     again = reevaluate(ctx, backend, settings, "eval-2")  # the same seeds: the same episodes
     assert again.controllers["chain"].episodes == chain.episodes
