@@ -6,8 +6,8 @@ None`` and optionally ``links`` and ``end(reason)``) for N seeded episodes of a
 termination reason, falls, collisions), the progress toward the goal, whether the robot
 crossed the obstacle, the task return, where it ended and, for option controllers, the
 per-link success along the chain and the option that ran last; the summary over episodes
-(with the failed episodes by the option that ran last); and an MP4 of the best episode (re-run with
-rendering, which the seeded reset and deterministic policies make identical);
+(with the failed episodes by the option that ran last); and an MP4 of the best episode
+(re-run with rendering, which the seeded reset and deterministic policies make identical);
 :func:`evaluate_controller` runs it with a manifest's evaluation settings.
 """
 
