@@ -4,6 +4,12 @@ Owns: the library of trained options, the fixed chain's full-task evaluation, tr
 evaluating the learned high level (a semi-MDP over the options), the flat PPO baseline on
 the same env-step budget, and filming each controller's best episode. Every controller is
 evaluated on the same seeded episodes from the reference demo's first state.
+
+The chain's part (evaluation, film) and the learned high level's part (training,
+evaluation, film) do not depend on each other, so they are two :class:`TailJob` items on
+the manifest's runner: with two workers they run side by side instead of one after the
+other in the main process while the workers sit idle. The flat baseline trains afterwards
+in the main process, on the env-step budget the hierarchy used, high level included.
 """
 
 from __future__ import annotations
@@ -13,6 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from stages.train.config import OptionsTrainConfig
 from stages.train.evaluation import best_episode, evaluate_controller, film_controller
 from stages.train.option_plan import OptionsRun, option_entries
 
@@ -39,43 +48,85 @@ class ControllerResults:
 
 
 @dataclass
-class _Hierarchy:
-    """The trained options as controllers need them."""
+class TailJob:
+    """One controller's part of the evaluation after training, as plain (picklable) data."""
 
-    library: Any  # stages.train.high_level.OptionLibrary
+    controller: str  # "chain" or "learned"
+    config: dict[str, Any]  # OptionsTrainConfig.model_dump()
+    env_config: dict[str, Any]
+    task_start: np.ndarray
+    entries: list[Any]  # stages.train.high_level.OptionEntry, in chain order
+    seeds: Any  # stages.train.seeds.OptionsSeeds
+    out_dir: str
     hold: int  # steps to stand still after the last option
     max_steps: int
     max_decisions: int
 
 
-def _hierarchy(run: OptionsRun) -> _Hierarchy:
+@dataclass
+class TailResult:
+    """What a :class:`TailJob` produced."""
+
+    controller: str
+    evaluation: dict[str, Any]  # evaluate_task's output
+    video: str | None = None  # its best episode, filmed
+    curve: list[dict[str, float]] = field(default_factory=list)  # the high level's
+    env_steps: int = 0  # the high level's training and selection
+    policy: str | None = None  # the high level's saved policy
+    notes: list[str] = field(default_factory=list)
+    wall: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class _Hierarchy:
+    """The trained options as controllers need them."""
+
+    library: Any  # stages.train.high_level.OptionLibrary
+    hold: int
+    max_steps: int
+    max_decisions: int
+
+
+def _tail_job(run: OptionsRun, controller: str) -> TailJob:
     from env.config import EnvConfig
-    from env.features import feature_names
-    from stages.train.high_level import OptionLibrary, hold_after_steps
+    from stages.train.high_level import hold_after_steps
 
     env_config = run.env_config
-    entries = option_entries(run.plan, env_config)
     env_cfg = EnvConfig.model_validate(env_config)
-    library = OptionLibrary(entries, env_config, feature_names(env_cfg), run.config.stall_patience)
-    hold = hold_after_steps(env_cfg)
-    max_steps = run.config.evaluation.max_steps or env_cfg.max_steps
-    max_decisions = run.config.high_level.max_decisions or 2 * len(run.plan.options)
-    return _Hierarchy(library, hold, max_steps, max_decisions)
-
-
-def _evaluate(run: OptionsRun, controller: Any, seeds: list[int], video: Path | None = None):
-    evaluation = run.config.evaluation
-    if video is None:
-        evaluation = evaluation.model_copy(update={"video": False})
-    return evaluate_controller(
-        run.env_config, run.plan.task_start, controller, evaluation, seeds, video
+    return TailJob(
+        controller=controller,
+        config=run.config.model_dump(),
+        env_config=env_config,
+        task_start=run.plan.task_start,
+        entries=option_entries(run.plan, env_config),
+        seeds=run.seeds,
+        out_dir=str(run.out_dir),
+        hold=hold_after_steps(env_cfg),
+        max_steps=run.config.evaluation.max_steps or env_cfg.max_steps,
+        max_decisions=run.config.high_level.max_decisions or 2 * len(run.plan.options),
     )
 
 
-def _learned_controller(run: OptionsRun, hierarchy: _Hierarchy, model: Any) -> Any:
+def _hierarchy(job: TailJob, cfg: OptionsTrainConfig) -> _Hierarchy:
+    from env.config import EnvConfig
+    from env.features import feature_names
+    from stages.train.high_level import OptionLibrary
+
+    names = feature_names(EnvConfig.model_validate(job.env_config))
+    library = OptionLibrary(job.entries, job.env_config, names, cfg.stall_patience)
+    return _Hierarchy(library, job.hold, job.max_steps, job.max_decisions)
+
+
+def _chain_controller(cfg: OptionsTrainConfig, hierarchy: _Hierarchy) -> Any:
+    from stages.train.high_level import ChainController
+
+    return ChainController(hierarchy.library, hierarchy.hold, cfg.chain.retries)
+
+
+def _learned_controller(cfg: OptionsTrainConfig, hierarchy: _Hierarchy, model: Any) -> Any:
     from stages.train.high_level import LearnedController
 
-    hl = run.config.high_level
+    hl = cfg.high_level
     return LearnedController(
         hierarchy.library,
         model,
@@ -86,12 +137,12 @@ def _learned_controller(run: OptionsRun, hierarchy: _Hierarchy, model: Any) -> A
     )
 
 
-def _semi_mdp(run: OptionsRun, hierarchy: _Hierarchy, env_seed: int) -> Any:
+def _semi_mdp(job: TailJob, cfg: OptionsTrainConfig, hierarchy: _Hierarchy, env_seed: int):
     from stages.train.high_level import SemiMdpEnv
     from stages.train.option_env import StartStateEnv
 
-    hl, noise = run.config.high_level, run.config.evaluation.start_noise
-    task_env = StartStateEnv(run.env_config, run.plan.task_start, noise, noise, seed=env_seed)
+    hl, noise = cfg.high_level, cfg.evaluation.start_noise
+    task_env = StartStateEnv(job.env_config, job.task_start, noise, noise, seed=env_seed)
     return SemiMdpEnv(
         task_env,
         hierarchy.library,
@@ -102,20 +153,66 @@ def _semi_mdp(run: OptionsRun, hierarchy: _Hierarchy, env_seed: int) -> Any:
     )
 
 
-def _train_high_level(run: OptionsRun, hierarchy: _Hierarchy) -> tuple[Any, list, int]:
-    """The warm-started, fine-tuned and selected high level (stages.train.high_level_imitation);
-    returns (model, curve rows, env steps it used)."""
-    from stages.train.high_level_imitation import fit_high_level
-
-    fit = fit_high_level(
-        run.config.high_level,
-        run.seeds,
-        lambda env_seed: _semi_mdp(run, hierarchy, env_seed),
-        str(run.out_dir / "tensorboard"),  # beside the options' runs
+def _evaluate(job: TailJob, cfg: OptionsTrainConfig, controller: Any) -> dict[str, Any]:
+    evaluation = cfg.evaluation.model_copy(update={"video": False})  # filmed separately
+    return evaluate_controller(
+        job.env_config, job.task_start, controller, evaluation, job.seeds.task_evaluation()
     )
-    for note in fit.notes:
-        run.ctx.log(f"train[options]: high level: {note}")
-    return fit.model, fit.curve, fit.env_steps
+
+
+def run_tail_job(job: TailJob) -> TailResult:
+    """The chain's or the learned high level's evaluation, and its best episode filmed.
+
+    Top level, so that any worker of the manifest's runner can run it. The learned high
+    level is the warm-started, fine-tuned and selected policy of
+    :func:`stages.train.high_level_imitation.fit_high_level`.
+    """
+    from stages.train.high_level_imitation import fit_high_level
+    from stages.train.sb3_utils import seed_worker
+
+    cfg = OptionsTrainConfig.model_validate(job.config)
+    # one torch thread and seeded global RNGs, as every worker of this backend; the high
+    # level's own randomness is seeded by its named streams
+    seed_worker(job.seeds.high_level_training())
+    hierarchy = _hierarchy(job, cfg)
+    result = TailResult(job.controller, {})
+    t = time.perf_counter()
+    if job.controller == "chain":
+        result.evaluation = _evaluate(job, cfg, _chain_controller(cfg, hierarchy))
+        result.wall["chain_eval"] = time.perf_counter() - t
+    else:
+        fit = fit_high_level(
+            cfg.high_level,
+            job.seeds,
+            lambda env_seed: _semi_mdp(job, cfg, hierarchy, env_seed),
+            str(Path(job.out_dir) / "tensorboard"),  # beside the options' runs
+        )
+        policy = Path(job.out_dir) / "high_level.zip"
+        fit.model.save(str(policy))
+        result.curve, result.env_steps, result.notes = fit.curve, fit.env_steps, fit.notes
+        result.policy = str(policy)
+        result.evaluation = _evaluate(job, cfg, _learned_controller(cfg, hierarchy, fit.model))
+        result.wall["high_level"] = time.perf_counter() - t
+    if cfg.evaluation.video:
+        # the best episode re-run with rendering (the seeded reset and the deterministic
+        # policies make it the same episode), by a fresh controller
+        t = time.perf_counter()
+        controller = (
+            _chain_controller(cfg, hierarchy)
+            if job.controller == "chain"
+            else _learned_controller(cfg, hierarchy, fit.model)
+        )
+        video = film_controller(
+            job.env_config,
+            job.task_start,
+            controller,
+            cfg.evaluation,
+            best_episode(result.evaluation["episodes"])["seed"],
+            Path(job.out_dir) / f"best_episode_{job.controller}.mp4",
+        )
+        result.video = str(video)
+        result.wall["video"] = time.perf_counter() - t
+    return result
 
 
 def _train_baseline(run: OptionsRun, budget: int) -> Any:
@@ -146,73 +243,67 @@ def _episode_key(e: dict[str, Any]) -> tuple:
 
 
 def evaluate_options(run: OptionsRun) -> ControllerResults:
-    """The chain, the learned high level and the flat baseline on the task; the best film."""
+    """The chain, the learned high level and the flat baseline on the task; the best film.
+
+    ``run.wall``: ``evaluation`` is the wall time of the chain's and the high level's parts
+    together; ``chain_eval``, ``high_level`` and ``video`` are each part's own seconds
+    (``video`` summed over the controllers filmed, which may have run side by side).
+    """
     from stages.train.evaluation import PolicyController
-    from stages.train.high_level import ChainController
 
     cfg = run.config
-    seeds = run.seeds.task_evaluation()
-    hierarchy = _hierarchy(run)
-
-    t = time.perf_counter()
-    results = ControllerResults(
-        chain=_evaluate(
-            run, ChainController(hierarchy.library, hierarchy.hold, cfg.chain.retries), seeds
-        ),
-        entries=hierarchy.library.entries,
-    )
-    run.wall["chain_eval"] = time.perf_counter() - t
-
-    model = None
+    jobs = [_tail_job(run, "chain")]
     if cfg.high_level.enabled:
-        t = time.perf_counter()
-        model, results.high_level_curve, results.high_level_steps = _train_high_level(
-            run, hierarchy
-        )
-        results.high_level_policy = run.out_dir / "high_level.zip"
-        model.save(str(results.high_level_policy))
-        results.learned = _evaluate(run, _learned_controller(run, hierarchy, model), seeds)
-        run.wall["high_level"] = time.perf_counter() - t
+        jobs.append(_tail_job(run, "learned"))
+    t = time.perf_counter()
+    tails = {r.controller: r for r in run.ctx.map(run_tail_job, jobs)}
+    run.wall["evaluation"] = time.perf_counter() - t
+
+    results = ControllerResults(chain=tails["chain"].evaluation, entries=jobs[0].entries)
+    for tail in tails.values():
+        for note in tail.notes:
+            run.ctx.log(f"train[options]: high level: {note}")
+        for key, seconds in tail.wall.items():
+            run.wall[key] = run.wall.get(key, 0.0) + seconds
+        if tail.video is not None:
+            results.videos[tail.controller] = Path(tail.video)
+    learned = tails.get("learned")
+    if learned is not None:
+        results.learned = learned.evaluation
+        results.high_level_curve, results.high_level_steps = learned.curve, learned.env_steps
+        results.high_level_policy = None if learned.policy is None else Path(learned.policy)
 
     budget = run.option_steps + run.chain_steps + results.high_level_steps
-    baseline = None
     if cfg.baseline.enabled and budget > 0:
         t = time.perf_counter()
         baseline = _train_baseline(run, budget)
         results.ppo_curve, results.ppo_policy = baseline.curve, baseline.policy_path
-        results.ppo = _evaluate(run, PolicyController(baseline.model), seeds)
+        controller = PolicyController(baseline.model)
+        results.ppo = evaluate_controller(
+            run.env_config,
+            run.plan.task_start,
+            controller,
+            cfg.evaluation.model_copy(update={"video": False}),
+            run.seeds.task_evaluation(),
+        )
         run.wall["ppo"] = time.perf_counter() - t
-
-    # Each controller's best episode, re-run with rendering (the seeded reset and the
-    # deterministic policies make it the same episode); the best hierarchical one is
-    # the stage's best_episode.
-    if cfg.evaluation.video:
-        t = time.perf_counter()
-        candidates = [
-            (
-                "chain",
-                results.chain,
-                ChainController(hierarchy.library, hierarchy.hold, cfg.chain.retries),
-            )
-        ]
-        if results.learned is not None:
-            candidates.append(
-                ("learned", results.learned, _learned_controller(run, hierarchy, model))
-            )
-        name = max(candidates, key=lambda c: _episode_key(best_episode(c[1]["episodes"])))[0]
-        if results.ppo is not None and baseline is not None:
-            candidates.append(("ppo", results.ppo, PolicyController(baseline.model)))
-        for controller_name, evaluation, controller in candidates:
-            seed = best_episode(evaluation["episodes"])["seed"]
-            results.videos[controller_name] = film_controller(
+        if cfg.evaluation.video:
+            t = time.perf_counter()
+            results.videos["ppo"] = film_controller(
                 run.env_config,
                 run.plan.task_start,
                 controller,
                 cfg.evaluation,
-                seed,
-                run.out_dir / f"best_episode_{controller_name}.mp4",
+                best_episode(results.ppo["episodes"])["seed"],
+                run.out_dir / "best_episode_ppo.mp4",
             )
+            run.wall["video"] = run.wall.get("video", 0.0) + time.perf_counter() - t
+
+    # the stage's best_episode: the better hierarchical controller's film
+    filmed = [name for name in ("chain", "learned") if name in results.videos]
+    if filmed:
+        evaluations = {"chain": results.chain, "learned": results.learned}
+        name = max(filmed, key=lambda c: _episode_key(best_episode(evaluations[c]["episodes"])))
         results.best_episode_video = results.videos[name]
         results.best_controller = name
-        run.wall["video"] = time.perf_counter() - t
     return results
