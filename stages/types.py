@@ -278,6 +278,11 @@ class OptionResult(Payload):
     first_pass_success: float | None = Field(None, ge=0, le=1)
     chain_start_success: float | None = Field(None, ge=0, le=1)
     selected: list[str] = Field(default_factory=list, description="Policy kept per pass.")
+    kept_pass: str | None = Field(
+        None,
+        description="The pass whose policy the run kept when it is not the last "
+        "(chain.keep: most_completed): 'first' or 'chain<k>'.",
+    )
     selection_success: list[dict[str, float]] = Field(default_factory=list)
     env_steps: int = Field(0, ge=0)
     step_limit: int | None = Field(None, ge=1)

@@ -2,9 +2,10 @@
 
 Owns: one seeded rollout of the trained chain from the task start (:func:`roll_out_chain`,
 top level so any worker runs it: the states each option really handed over to the next),
-the per-link reach rates of a pass, and :func:`run_chain_passes`: roll out, pool the states
+the per-link reach rates of a pass, :func:`run_chain_passes`: roll out, pool the states
 each link handed over into the next option's start states, fine-tune those options from
-the mixed pool, repeat for ``chain.rounds`` passes.
+the mixed pool, repeat for ``chain.rounds`` passes; and, with ``chain.keep:
+most_completed``, which pass's option set the run keeps (:func:`keep_most_completed`).
 """
 
 from __future__ import annotations
@@ -193,3 +194,46 @@ def run_chain_passes(run: OptionsRun, resume: ResumeState) -> None:
             by_id[result.node_id].record(result)
         resume.save_pass(run, chain_pass, rollout_steps)
         run.wall[f"chain_pass_{chain_pass}"] = time.perf_counter() - t
+    if run.config.chain.keep == "most_completed" and run.config.chain.rounds > 0:
+        keep_most_completed(run)
+
+
+def pass_tag(option_set: int) -> str:
+    """The training pass that produced option set ``option_set`` (0: the first pass, k: chain
+    pass k - 1): the tag of its results."""
+    return "first" if option_set == 0 else f"chain{option_set - 1}"
+
+
+def most_completed(completed: list[float]) -> int:
+    """The option set that completed most training rollouts; the later one on a tie."""
+    return max(range(len(completed)), key=lambda k: (completed[k], k))
+
+
+def keep_most_completed(run: OptionsRun) -> None:
+    """Keep the option set whose chain completed the task in most of its training rollouts.
+
+    Set k (0: after the first pass, k: after chain pass k - 1) was rolled out at the start of
+    chain pass k (``run.chain_passes[k]``); the last set gets the rollouts a further pass
+    would start with (``seeds.chain_rollout(rounds)``, recomputed identically on a resumed
+    run). On a tie the later set is kept. Every option then deploys its policy of the kept
+    set's pass (an option that pass did not fine-tune keeps the one it had before).
+    """
+    t = time.perf_counter()
+    rounds = run.config.chain.rounds
+    jobs = [_rollout_job(run, seed) for seed in run.seeds.chain_rollout(rounds)]
+    rollouts = run.ctx.map(roll_out_chain, jobs)
+    run.chain_steps += sum(x.steps for x in rollouts)
+    final = float(np.mean([x.reason == "goal" for x in rollouts]))
+    completed = [float(p["completed"]) for p in run.chain_passes[:rounds]] + [final]
+    kept = most_completed(completed)
+    tags = {pass_tag(k) for k in range(kept + 1)}
+    for p in run.plan.options:
+        p.keep_passes(tags)
+    run.chain_selection = {"completed": completed, "kept": pass_tag(kept)}
+    run.ctx.log(
+        "train[options]: kept the option set of pass "
+        f"{pass_tag(kept)} (chain completed in training rollouts, per set: "
+        + ", ".join(f"{pass_tag(k)} {c:.2f}" for k, c in enumerate(completed))
+        + ")"
+    )
+    run.wall["chain_selection"] = time.perf_counter() - t

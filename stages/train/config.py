@@ -139,6 +139,13 @@ class ChainConfig(BaseModel):
         "its step limit short of its termination before the chain goes on (the chain passes' "
         "rollouts stay plain).",
     )
+    keep: Literal["last", "most_completed"] = Field(
+        "last",
+        description="Which pass's option set the run keeps: the last one, or the one whose "
+        "chain completed the task in most of its training rollouts (the latest on a tie; the "
+        "last set gets one more round of rollouts to be judged by). A pass fine-tunes every "
+        "option at once, so it can break a chain the set before had working.",
+    )
 
 
 class HighLevelConfig(BaseModel):

@@ -49,6 +49,7 @@ class OptionPlan:
     policy: str | None = None
     env_steps: int = 0
     curve: list[dict[str, float]] = field(default_factory=list)
+    kept: int | None = None  # index into history of the kept pass (None: the last)
 
     def record(self, result: OptionTrainingResult) -> None:
         """Take one training pass's result: its policy is now the option's."""
@@ -56,6 +57,17 @@ class OptionPlan:
         self.policy = result.policy
         self.env_steps += result.env_steps
         self.curve.extend(result.curve)
+        self.kept = None
+
+    def keep_passes(self, tags: set[str]) -> None:
+        """Deploy the policy of the latest pass among ``tags`` (the option set a run keeps);
+        later passes stay in the history, and their env steps in the count."""
+        self.kept = max(i for i, h in enumerate(self.history) if h.tag in tags)
+        self.policy = self.history[self.kept].policy
+
+    @property
+    def kept_result(self) -> OptionTrainingResult:
+        return self.history[-1 if self.kept is None else self.kept]
 
 
 @dataclass
@@ -94,6 +106,7 @@ class OptionsRun:
     wall: dict[str, float] = field(default_factory=dict)  # seconds per step
     chain_passes: list[dict[str, Any]] = field(default_factory=list)  # per pass: link rates
     chain_steps: int = 0  # env steps of the chain rollouts
+    chain_selection: dict[str, Any] | None = None  # chain.keep most_completed: what it kept
 
     @property
     def out_dir(self) -> Path:

@@ -43,7 +43,7 @@ def hold_targets(plan: OptionPlan, joints: list[str]) -> dict[str, float] | None
 
 def option_summary(plan: OptionPlan) -> dict[str, Any]:
     """One option's results over its training passes (the fields of its OptionResult)."""
-    first, last = plan.history[0], plan.history[-1]
+    first, last = plan.history[0], plan.kept_result
     summary = {
         "trained": True,
         "success": last.final.success,
@@ -51,6 +51,7 @@ def option_summary(plan: OptionPlan) -> dict[str, Any]:
         "ppo_success": first.ppo.success if first.ppo else None,
         "first_pass_success": first.final.success,
         "selected": [h.selected for h in plan.history],
+        "kept_pass": None if plan.kept is None else plan.kept_result.tag,
         "env_steps": plan.env_steps,
         "step_limit": plan.spec.step_limit,
         "start": plan.node.start,
@@ -143,6 +144,7 @@ def _metrics(
         "chain_links": results.chain["summary"].get("links", {}),
         "chain_failures": results.chain["summary"].get("failures_by_last_option", {}),
         "chain_passes": run.chain_passes,
+        "chain_selection": run.chain_selection,
         "env_steps": {
             "options": run.option_steps,
             "chain_rollouts": run.chain_steps,
@@ -178,7 +180,7 @@ def options_output(run: OptionsRun, results: ControllerResults) -> StageOutput:
     for p in plans:
         pool = out_dir / f"{safe_name(p.node.id)}_starts.npz"
         np.savez_compressed(pool, observations=pools[p.node.id])
-        final = out_dir / f"{safe_name(p.node.id)}.zip"  # the last pass's policy, kept by name
+        final = out_dir / f"{safe_name(p.node.id)}.zip"  # the kept pass's policy, by name
         shutil.copyfile(str(p.policy), final)
         payloads[p.node.id] = OptionResult.model_validate(
             {

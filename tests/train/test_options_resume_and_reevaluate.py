@@ -175,3 +175,34 @@ def test_a_merged_option_is_recorded_on_its_leaves_and_reevaluates(tmp_path: Pat
     Console(file=text, width=300).print(shown)
     assert "one option over leaves 2, 3" in text.getvalue()
     assert "not trained: covered by option 3" in text.getvalue()
+
+
+def test_the_option_set_that_completed_most_training_rollouts_is_kept() -> None:
+    from stages.train.chain_passes import most_completed, pass_tag
+
+    # training seed 2 of the stall sweep: its last pass broke the chain the one before had
+    assert most_completed([0.5, 0.75, 0.0, 0.375]) == 1 and pass_tag(1) == "chain0"
+    assert most_completed([1.0, 1.0, 1.0]) == 2 and pass_tag(0) == "first"  # ties: later
+
+
+@pytest.mark.slow
+def test_keeping_the_most_completed_set_deploys_that_passs_policies(tmp_path: Path) -> None:
+    chain = {**TINY["chain"], "keep": "most_completed"}
+    config = OptionsTrainConfig.model_validate({**TINY, "chain": chain})
+    ctx = make_demo_context(tmp_path, config)
+    out = OptionsBackend(config).run(ctx)
+    selection = out.metrics["chain_selection"]
+    passes = out.metrics["chain_passes"]
+    assert selection["completed"][:2] == [p["completed"] for p in passes]
+    assert len(selection["completed"]) == 3  # the last set got its own rollouts
+    completed = selection["completed"]
+    kept = max(range(3), key=lambda k: (completed[k], k))
+    assert selection["kept"] == ("first", "chain0", "chain1")[kept]
+    options = ctx.stage_dir / "options"
+    for node_id, payload in out.node_payloads["demo_000"].items():
+        assert payload.kept_pass is not None
+        stem = "option_" + node_id
+        deployed = (options / f"{stem}.zip").read_bytes()
+        assert deployed == (options / f"{stem}_{payload.kept_pass}.zip").read_bytes()
+        # an option is never deployed from a pass after the kept one
+        assert ("first", "chain0", "chain1").index(payload.kept_pass) <= kept
