@@ -32,15 +32,17 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.high_level_variants import _manifests
+from benchmarks.saved_runs import load_saved_run
 
 
 def snapshot_paths(options_dir: Path, node_ids: list[str], rounds: int) -> list[list[str]]:
     """Per option set (after the first pass, after chain pass 0, 1, ...): each option's
     policy file. An option a pass did not fine-tune (nothing handed over to it) keeps the
     policy it had."""
+    from stages.train.chain_passes import pass_tag
     from stages.train.option_training import safe_name
 
-    tags = ["first"] + [f"chain{k}" for k in range(rounds)]
+    tags = [pass_tag(k) for k in range(rounds + 1)]
     sets: list[list[str]] = []
     for i, tag in enumerate(tags):
         current = []
@@ -62,38 +64,28 @@ def replay_run(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
 
     from stable_baselines3 import PPO
 
-    from env.config import EnvConfig
-    from pipeline.reevaluate import _context, check_seeds, train_result_ready
-    from pipeline.store import load_manifest
-    from stages.protocol import protocol_named
-    from stages.train.chain_passes import ChainRolloutJob, roll_out_chain
+    from stages.train.chain_passes import ChainRolloutJob, most_completed, pass_tag, roll_out_chain
     from stages.train.config import EvaluationConfig
     from stages.train.evaluation import evaluate_controller
-    from stages.train.high_level import ChainController, hold_after_steps
-    from stages.train.options_backend import OptionsBackend
-    from stages.train.options_saved import load_option_controllers
-    from stages.train.reevaluation import ReevaluationSettings, evaluation_env, task_start
+    from stages.train.high_level import ChainController
 
     started = time.perf_counter()
-    loaded = load_manifest(manifest)
-    train_result_ready(loaded)
-    check_seeds(loaded, offset, episodes)
-    config = loaded.manifest.stage_config("train")
-    ctx = _context(loaded, lambda _message: None)
-    protocol = protocol_named(loaded.manifest.protocol)
-    settings = ReevaluationSettings(protocol=protocol, episodes=episodes, seed_offset=offset)
-    env_config = evaluation_env(ctx, settings)
-    start = task_start(ctx)
-    library = load_option_controllers(ctx, config, env_config)["chain"].runner.library
-    hold = hold_after_steps(EnvConfig.model_validate(env_config))
-    seeds = OptionsBackend(config).seeds(ctx)
+    saved = load_saved_run(manifest, episodes, offset)
+    config, library, env_config, start = (
+        saved.config,
+        saved.library,
+        saved.env_config,
+        saved.task_start,
+    )
     rounds = config.chain.rounds
     node_ids = [e.node_id for e in library.entries]
-    sets = snapshot_paths(ctx.stage_dir / "options", node_ids, rounds)
-    recorded = loaded.manifest.results.train.metrics.get("chain_passes") or []
+    sets = snapshot_paths(saved.ctx.stage_dir / "options", node_ids, rounds)
+    recorded = saved.loaded.manifest.results.train.metrics.get("chain_passes") or []
     noise = config.evaluation.start_noise
     evaluation = EvaluationConfig(
-        episodes=episodes, start_noise=protocol.start_noise, max_steps=protocol.max_steps
+        episodes=episodes,
+        start_noise=saved.protocol.start_noise,
+        max_steps=saved.protocol.max_steps,
     )
     rows = []
     for k, paths in enumerate(sets):
@@ -113,7 +105,7 @@ def replay_run(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
                     stall_patience=config.stall_patience,
                 )
             )
-            for seed in seeds.chain_rollout(k)
+            for seed in saved.seeds.chain_rollout(k)
         ]
         completed = sum(r.reason == "goal" for r in rollouts) / len(rollouts)
         snapshot = copy.copy(library)
@@ -122,20 +114,20 @@ def replay_run(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
         result = evaluate_controller(
             env_config,
             start,
-            ChainController(snapshot, hold, config.chain.retries),
+            ChainController(snapshot, saved.hold, config.chain.retries),
             evaluation.model_copy(update={"video": False}),
-            settings.seeds,
+            saved.settings.seeds,
         )
         rows.append(
             {
-                "set": "first" if k == 0 else f"chain{k - 1}",
+                "set": pass_tag(k),
                 "completed": completed,
                 "completed_recorded": recorded[k]["completed"] if k < len(recorded) else None,
                 "goal": result["summary"]["success_rate"],
                 "falls": result["summary"]["fall_rate"],
             }
         )
-    best = max(range(len(rows)), key=lambda i: (rows[i]["completed"], i))
+    best = most_completed([r["completed"] for r in rows])  # the rule chain.keep applies
     return {
         "manifest": str(manifest),
         "sets": rows,

@@ -35,6 +35,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from benchmarks.saved_runs import load_saved_run
+
 VARIANTS = (
     "chain",
     "chain_retry",
@@ -98,32 +100,17 @@ def _train_learned(variant: str, run: dict[str, Any]) -> tuple[Any, Any, dict[st
 
 def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int) -> dict[str, Any]:
     from env.config import EnvConfig
-    from pipeline.reevaluate import _context, check_seeds, train_result_ready
-    from pipeline.store import load_manifest
-    from stages.protocol import protocol_named
     from stages.train.config import EvaluationConfig
     from stages.train.evaluation import evaluate_controller
-    from stages.train.high_level import LearnedController, hold_after_steps
-    from stages.train.options_backend import OptionsBackend
-    from stages.train.options_saved import load_option_controllers
-    from stages.train.reevaluation import ReevaluationSettings, evaluation_env, task_start
+    from stages.train.high_level import LearnedController
 
-    loaded = load_manifest(manifest)
-    train_result_ready(loaded)
-    check_seeds(loaded, offset, episodes)
-    config = loaded.manifest.stage_config("train")
-    ctx = _context(loaded, lambda _message: None)
-    protocol = protocol_named(loaded.manifest.protocol)
-    settings = ReevaluationSettings(protocol=protocol, episodes=episodes, seed_offset=offset)
-    env_config = evaluation_env(ctx, settings)
-    start = task_start(ctx)
-    library = load_option_controllers(ctx, config, env_config)["chain"].runner.library
+    saved = load_saved_run(manifest, episodes, offset)
+    config, protocol, library, hold = saved.config, saved.protocol, saved.library, saved.hold
+    env_config, start, settings = saved.env_config, saved.task_start, saved.settings
     env_cfg = EnvConfig.model_validate(env_config)
-    hold = hold_after_steps(env_cfg)
-    backend = OptionsBackend(config)
     run = {
         "config": config,
-        "seeds": backend.seeds(ctx),
+        "seeds": saved.seeds,
         "env_config": env_config,
         "task_start": start,
         "library": library,
