@@ -34,6 +34,8 @@ def _option_text(option: OptionResult) -> str:
         if option.chain_start_success is not None
         else ""
     )
+    if option.kept_pass is not None:
+        text += f", policy of pass {option.kept_pass}"
     return text + (f", one option over leaves {', '.join(option.leaves)}" if option.leaves else "")
 
 

@@ -206,3 +206,10 @@ def test_keeping_the_most_completed_set_deploys_that_passs_policies(tmp_path: Pa
         assert deployed == (options / f"{stem}_{payload.kept_pass}.zip").read_bytes()
         # an option is never deployed from a pass after the kept one
         assert ("first", "chain0", "chain1").index(payload.kept_pass) <= kept
+    tree = ctx.upstream(SegmentData).demos["demo_000"].tree
+    for node_id, payload in out.node_payloads["demo_000"].items():
+        tree.find(node_id).option = payload
+    text, shown = StringIO(), Tree("trees")
+    node_tree(tree, shown)
+    Console(file=text, width=300).print(shown)
+    assert f"policy of pass {out.node_payloads['demo_000']['4'].kept_pass}" in text.getvalue()
