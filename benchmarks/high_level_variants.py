@@ -182,13 +182,15 @@ def _missed_some(episode: dict[str, Any]) -> bool:
 
 
 def _failures(episodes: list[dict[str, Any]]) -> dict[str, int]:
-    """Failed episodes by "option that ran last: why the episode ended"."""
-    out: dict[str, int] = {}
-    for e in episodes:
-        if not e["success"]:
-            last = e["links"][-1]["option"] if e.get("links") else "-"
-            key = f"{last}: {e['reason']}"
-            out[key] = out.get(key, 0) + 1
+    """Failed episodes by "option that ran last: why the episode ended", most first
+    (:func:`stages.train.evaluation.failures_by_last_option`, flattened)."""
+    from stages.train.evaluation import failures_by_last_option
+
+    out = {
+        f"{option}: {reason}": n
+        for option, by_reason in failures_by_last_option(episodes).items()
+        for reason, n in by_reason.items()
+    }
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 

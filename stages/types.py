@@ -280,8 +280,8 @@ class OptionResult(Payload):
     selected: list[str] = Field(default_factory=list, description="Policy kept per pass.")
     kept_pass: str | None = Field(
         None,
-        description="The pass whose policy the run kept when it is not the last "
-        "(chain.keep: most_completed): 'first' or 'chain<k>'.",
+        description="With chain.keep most_completed: the pass whose policy the option "
+        "deploys, 'first' or 'chain<k>' (None: the last pass's, chain.keep last).",
     )
     selection_success: list[dict[str, float]] = Field(default_factory=list)
     env_steps: int = Field(0, ge=0)

@@ -111,6 +111,12 @@ def distance_to(feature: str, target: float) -> str:
     return f"abs({feature} - {number(target)})"
 
 
+def progress_weight(config: DemoRewardConfig, n_features: int, delta: float) -> float:
+    """Reward per unit of progress on one of ``n_features`` features that changes by
+    ``delta`` in the segment: each feature's share of ``progress_scale``."""
+    return config.progress_scale / (n_features * abs(delta))
+
+
 def reached_condition(feature: str, target: float, tolerance: float, delta: float) -> str:
     """``feature`` within ``tolerance`` of ``target`` or beyond it, the way ``delta`` went."""
     if delta > 0:
@@ -192,7 +198,7 @@ def derive_reward(
     strongest = chosen[0][1]
     for name, change, delta in chosen:
         target = float(seg[-1, index[name]])
-        weight = config.progress_scale / (len(chosen) * abs(delta))
+        weight = progress_weight(config, len(chosen), delta)
         terms.append(
             f"{number(weight)}*({distance_to('prev_' + name, target)} - "
             f"{distance_to(name, target)})"
@@ -282,8 +288,7 @@ def _centring_term(
     """
     if config.centring_weight == 0 or travel is None or "base_y" not in index:
         return ""
-    per_metre = config.progress_scale / (n_chosen * abs(travel[2]))
-    weight = config.centring_weight * per_metre
+    weight = config.centring_weight * progress_weight(config, n_chosen, travel[2])
     return f"{number(weight)}*(abs(prev_base_y) - abs(base_y))"
 
 

@@ -158,12 +158,11 @@ def failures_by_last_option(episodes: Sequence[dict[str, Any]]) -> dict[str, dic
     """Episodes that missed the goal, by the option running when they ended and why they
     ended (a flat policy's episodes count under ``-``): where along the chain the task is
     lost, and how (off the slab, a collision, the chain ran out short of the goal)."""
-    out: dict[str, dict[str, int]] = {}
+    by_option: dict[str, list[str]] = {}
     for e in episodes:
         if not e["success"]:
-            by_reason = out.setdefault(e.get("last_option") or "-", {})
-            by_reason[str(e["reason"])] = by_reason.get(str(e["reason"]), 0) + 1
-    return out
+            by_option.setdefault(e.get("last_option") or "-", []).append(str(e["reason"]))
+    return {option: _count(reasons) for option, reasons in by_option.items()}
 
 
 def _count(values: Sequence[str]) -> dict[str, int]:

@@ -49,7 +49,7 @@ class OptionPlan:
     policy: str | None = None
     env_steps: int = 0
     curve: list[dict[str, float]] = field(default_factory=list)
-    kept: int | None = None  # index into history of the kept pass (None: the last)
+    kept: int | None = None  # history index of the deployed pass (None: not chosen, the last)
 
     def record(self, result: OptionTrainingResult) -> None:
         """Take one training pass's result: its policy is now the option's."""

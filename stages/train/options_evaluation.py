@@ -15,7 +15,7 @@ in the main process, on the env-step budget the hierarchy used, high level inclu
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -87,14 +87,16 @@ class _Hierarchy:
     max_decisions: int
 
 
-def _tail_job(run: OptionsRun, controller: str) -> TailJob:
+def _tail_jobs(run: OptionsRun) -> list[TailJob]:
+    """The chain's job and, when the high level is enabled, the learned one's; both share
+    one computation of the options' entries (their start pools' observations)."""
     from env.config import EnvConfig
     from stages.train.high_level import hold_after_steps
 
     env_config = run.env_config
     env_cfg = EnvConfig.model_validate(env_config)
-    return TailJob(
-        controller=controller,
+    chain = TailJob(
+        controller="chain",
         config=run.config.model_dump(),
         env_config=env_config,
         task_start=run.plan.task_start,
@@ -105,6 +107,9 @@ def _tail_job(run: OptionsRun, controller: str) -> TailJob:
         max_steps=run.config.evaluation.max_steps or env_cfg.max_steps,
         max_decisions=run.config.high_level.max_decisions or 2 * len(run.plan.options),
     )
+    if not run.config.high_level.enabled:
+        return [chain]
+    return [chain, replace(chain, controller="learned")]
 
 
 def _hierarchy(job: TailJob, cfg: OptionsTrainConfig) -> _Hierarchy:
@@ -178,7 +183,11 @@ def run_tail_job(job: TailJob) -> TailResult:
     result = TailResult(job.controller, {})
     t = time.perf_counter()
     if job.controller == "chain":
-        result.evaluation = _evaluate(job, cfg, _chain_controller(cfg, hierarchy))
+
+        def make_controller() -> Any:
+            return _chain_controller(cfg, hierarchy)
+
+        result.evaluation = _evaluate(job, cfg, make_controller())
         result.wall["chain_eval"] = time.perf_counter() - t
     else:
         fit = fit_high_level(
@@ -191,21 +200,20 @@ def run_tail_job(job: TailJob) -> TailResult:
         fit.model.save(str(policy))
         result.curve, result.env_steps, result.notes = fit.curve, fit.env_steps, fit.notes
         result.policy = str(policy)
-        result.evaluation = _evaluate(job, cfg, _learned_controller(cfg, hierarchy, fit.model))
+
+        def make_controller() -> Any:
+            return _learned_controller(cfg, hierarchy, fit.model)
+
+        result.evaluation = _evaluate(job, cfg, make_controller())
         result.wall["high_level"] = time.perf_counter() - t
     if cfg.evaluation.video:
         # the best episode re-run with rendering (the seeded reset and the deterministic
         # policies make it the same episode), by a fresh controller
         t = time.perf_counter()
-        controller = (
-            _chain_controller(cfg, hierarchy)
-            if job.controller == "chain"
-            else _learned_controller(cfg, hierarchy, fit.model)
-        )
         video = film_controller(
             job.env_config,
             job.task_start,
-            controller,
+            make_controller(),
             cfg.evaluation,
             best_episode(result.evaluation["episodes"])["seed"],
             Path(job.out_dir) / f"best_episode_{job.controller}.mp4",
@@ -252,9 +260,7 @@ def evaluate_options(run: OptionsRun) -> ControllerResults:
     from stages.train.evaluation import PolicyController
 
     cfg = run.config
-    jobs = [_tail_job(run, "chain")]
-    if cfg.high_level.enabled:
-        jobs.append(_tail_job(run, "learned"))
+    jobs = _tail_jobs(run)
     t = time.perf_counter()
     tails = {r.controller: r for r in run.ctx.map(run_tail_job, jobs)}
     run.wall["evaluation"] = time.perf_counter() - t
