@@ -62,12 +62,10 @@ def replay_run(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
     import copy
     import dataclasses
 
-    from stable_baselines3 import PPO
-
     from stages.train.chain_passes import ChainRolloutJob, most_completed, pass_tag, roll_out_chain
     from stages.train.config import EvaluationConfig
     from stages.train.evaluation import evaluate_controller
-    from stages.train.high_level import ChainController
+    from stages.train.high_level import ChainController, load_option_policy
 
     started = time.perf_counter()
     saved = load_saved_run(manifest, episodes, offset)
@@ -110,7 +108,7 @@ def replay_run(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
         completed = sum(r.reason == "goal" for r in rollouts) / len(rollouts)
         snapshot = copy.copy(library)
         snapshot.entries = entries
-        snapshot.policies = [PPO.load(p, device="cpu") for p in paths]
+        snapshot.policies = [load_option_policy(p) for p in paths]
         result = evaluate_controller(
             env_config,
             start,

@@ -12,7 +12,9 @@ live in :mod:`stages.train.chain_passes`.
 from __future__ import annotations
 
 import math
+import os
 from abc import ABC, abstractmethod
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -29,6 +31,30 @@ from stages.train.option_env import (
     masked_action,
     termination_reason,
 )
+
+#: This process's loaded option policies, by file and version. A pool worker runs many chain
+#: rollouts and each builds a library of every option: loading 24 policies again cost about
+#: 0.8 s per rollout (the chain-pass replay of one run: 48 s instead of 74 s). Deterministic
+#: prediction leaves a policy unchanged, so libraries may share one.
+_LOADED_POLICIES: OrderedDict[tuple[str, int, int], Any] = OrderedDict()
+LOADED_POLICIES_KEPT = 256
+
+
+def load_option_policy(path: str) -> Any:
+    """The SB3 PPO policy saved at ``path``, loaded once per process while its file is
+    unchanged (a rewritten file, with a new modification time or size, loads anew)."""
+    from stable_baselines3 import PPO
+
+    stat = os.stat(path)
+    key = (os.path.realpath(path), stat.st_mtime_ns, stat.st_size)
+    if key in _LOADED_POLICIES:
+        _LOADED_POLICIES.move_to_end(key)
+        return _LOADED_POLICIES[key]
+    policy = PPO.load(path, device="cpu")
+    _LOADED_POLICIES[key] = policy
+    while len(_LOADED_POLICIES) > LOADED_POLICIES_KEPT:  # the least recently used go
+        _LOADED_POLICIES.popitem(last=False)
+    return policy
 
 
 @dataclass
@@ -55,8 +81,6 @@ class OptionLibrary:
         feature_names: Sequence[str],
         stall_patience: int = 0,
     ):
-        from stable_baselines3 import PPO
-
         from stages.reward.termination import Termination
 
         # an option run also ends once it has come no closer to its unreached gates for this
@@ -66,7 +90,7 @@ class OptionLibrary:
 
         groups = feature_groups(EnvConfig.model_validate(env_config))
         self.entries = list(entries)
-        self.policies = [PPO.load(e.policy_path, device="cpu") for e in self.entries]
+        self.policies = [load_option_policy(e.policy_path) for e in self.entries]
         self.terminations = [
             Termination(e.termination, list(feature_names), groups, e.termination_latched)
             for e in self.entries

@@ -278,6 +278,19 @@ def test_a_link_that_runs_out_of_steps_says_which_gate_it_missed_and_by_how_much
     assert missed == {
         "q_boom > 40": {"runs": 2, "shortfall_median": link["short_of"]["q_boom > 40"]}
     }
+    # the chain went on after the miss: an episode to judge recovery on
+    assert episode["missed_terminations"] >= 1
+    fell = {**episode, "success": False, "reason": "fell", "missed_terminations": 0}
+    fell["links"] = [*episode["links"][:1], {**episode["links"][1], "env_reason": "fell"}]
+    from stages.train.evaluation import missed_terminations
+
+    assert missed_terminations(fell["links"]) == 0  # a fall ends a link; it is no miss
+    recovered = {**episode, "success": True}
+    lost = {**episode, "success": False}
+    summary = summarize([recovered, lost, lost, fell])
+    assert summary["missed_episode_rate"] == 0.75
+    assert summary["goal_rate_after_miss"] == pytest.approx(1 / 3)
+    assert summarize([fell])["goal_rate_after_miss"] is None  # nothing to recover from
 
 
 def test_a_stalled_option_hands_over_before_its_step_limit(cloned) -> None:
@@ -307,3 +320,24 @@ def test_a_stalled_option_hands_over_before_its_step_limit(cloned) -> None:
     semi.step(0)
     _, _, _, _, info = semi.step(1)
     assert not info["option_reached"] and info["option_steps"] < stuck.entries[1].step_limit
+
+
+def test_a_worker_loads_each_option_policy_once_until_its_file_changes(cloned, tmp_path) -> None:
+    import os
+    import shutil
+
+    from stages.train.high_level import load_option_policy
+
+    library = cloned[0]
+    path = tmp_path / "policy.zip"
+    shutil.copy(library.entries[0].policy_path, path)
+    first = load_option_policy(str(path))
+    assert load_option_policy(str(path)) is first  # the next rollout's library shares it
+    shutil.copy(library.entries[1].policy_path, path)  # a later pass rewrote the file
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))
+    second = load_option_policy(str(path))
+    assert second is not first
+    obs = np.zeros(second.observation_space.shape, dtype=np.float32)
+    expected = library.policies[1].predict(obs, deterministic=True)[0]
+    assert np.allclose(second.predict(obs, deterministic=True)[0], expected)
