@@ -65,6 +65,21 @@ class EpisodeSummary(Payload):
     links: dict[str, LinkRate] = Field(
         default_factory=dict, description="Per option (chain controllers): started, reached."
     )
+    missed_episode_rate: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="Share of episodes in which some option ran into its step limit or "
+        "stalled short of its termination and the episode went on (None: evaluated before "
+        "it was recorded).",
+    )
+    goal_rate_after_miss: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="Goal rate of those episodes: how often the controller recovered from "
+        "a missed termination (None: no such episode).",
+    )
     failures_by_last_option: dict[str, dict[str, int]] = Field(
         default_factory=dict,
         description="Episodes that missed the goal, by the option running when they ended "
@@ -92,7 +107,17 @@ class EpisodeOutcome(Payload):
     crossed_obstacle: bool
     fell: bool
     missed_links: int = Field(
-        0, ge=0, description="Options that ran out of steps instead of reaching their end."
+        0,
+        ge=0,
+        description="Links that ended short of their termination: step limit, stall, or the "
+        "env ended the episode (a fall) while the option ran.",
+    )
+    missed_terminations: int | None = Field(
+        None,
+        ge=0,
+        description="Of those, the ones after which the episode went on (step limit or "
+        "stall): the misses a high level can recover from (None: evaluated before it was "
+        "recorded).",
     )
     lateral_offset_max: float | None = Field(None, description="Largest |base_y| (m) reached.")
     end_x: float | None = Field(None, description="base_x (m) when the episode ended.")
@@ -135,6 +160,8 @@ class Evaluation(Payload):
             "falls": "fall_rate",
             "lateral_offset": "lateral_offset_max",
             "lateral_offset_at_goal": "lateral_offset_at_goal_max",
+            "missed_termination": "missed_episode_rate",
+            "goal_after_miss": "goal_rate_after_miss",
         }
         out: dict[str, Any] = {
             key: {name: self.rate(name, field) for name in self.controllers}

@@ -198,11 +198,12 @@ def _per_controller(value: Any, backend: str | None) -> dict[str, Any]:
     return {}
 
 
-TASK_COLUMNS = ("task_success", "crossed_obstacle", "progress", "falls")
+TASK_COLUMNS = ("task_success", "crossed_obstacle", "progress", "falls", "goal_after_miss")
 
 
 def task_success(manifest: ManifestBase) -> Table | None:
-    """Per controller: reached the goal, crossed the obstacle, progress, falls."""
+    """Per controller: reached the goal, crossed the obstacle, progress, falls, and the goal
+    rate of the episodes in which some option missed its termination (recovery)."""
     result = manifest.results.train
     if result is None:
         return None
@@ -213,7 +214,14 @@ def task_success(manifest: ManifestBase) -> Table | None:
     rows: list[list[Cell]] = [
         [name, *(_number(by_metric[k].get(name)) for k in TASK_COLUMNS)] for name in controllers
     ]
-    columns = ["controller", "goal reached", "crossed obstacle", "progress", "falls"]
+    columns = [
+        "controller",
+        "goal reached",
+        "crossed obstacle",
+        "progress",
+        "falls",
+        "goal after a missed termination",
+    ]
     return Table("Task success per controller", columns, rows)
 
 

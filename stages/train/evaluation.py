@@ -5,8 +5,10 @@ None`` and optionally ``links`` and ``end(reason)``) for N seeded episodes of a
 :class:`~stages.train.option_env.StartStateEnv`; per episode the outcome (goal reached,
 termination reason, falls, collisions), the progress toward the goal, whether the robot
 crossed the obstacle, the task return, where it ended and, for option controllers, the
-per-link success along the chain and the option that ran last; the summary over episodes
-(with the failed episodes by the option that ran last); and an MP4 of the best episode
+per-link success along the chain, the option that ran last and how many options missed
+their termination while the episode went on; the summary over episodes (with the failed
+episodes by the option that ran last, and the goal rate of the episodes in which some
+option missed: what recovery is measured on); and an MP4 of the best episode
 (re-run with rendering, which the seeded reset and deterministic policies make identical);
 :func:`evaluate_controller` runs it with a manifest's evaluation settings.
 """
@@ -108,8 +110,16 @@ def run_episode(
         "end_x": x_end,
         "end_y": y_end,
         "last_option": links[-1]["option"] if links else None,
+        "missed_terminations": missed_terminations(links),
         "links": links,
     }
+
+
+def missed_terminations(links: Sequence[dict[str, Any]]) -> int:
+    """Links that ran into their step limit or stalled without reaching their termination,
+    after which the controller chose what came next (a link the env ended, by a fall or at
+    the goal, is not a miss to recover from)."""
+    return sum(1 for link in links if not link["reached"] and "env_reason" not in link)
 
 
 def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -131,6 +141,7 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
             (e["lateral_offset_end"] for e in episodes if e["success"]), default=None
         ),
         "failures_by_last_option": failures_by_last_option(episodes),
+        **recovery(episodes),
     }
     links: dict[str, list[bool]] = {}
     shortfalls: dict[str, dict[str, list[float]]] = {}
@@ -152,6 +163,19 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 for gate, v in sorted(gates.items(), key=lambda kv: -len(kv[1]))
             }
     return summary
+
+
+def recovery(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The share of episodes in which some option missed its termination, and the goal rate
+    of those episodes (None when there were none): the hierarchy issue's test of whether a
+    high level recovers from a miss."""
+    missed = [e for e in episodes if e.get("missed_terminations", 0) > 0]
+    return {
+        "missed_episode_rate": len(missed) / len(episodes),
+        "goal_rate_after_miss": (
+            sum(e["success"] for e in missed) / len(missed) if missed else None
+        ),
+    }
 
 
 def failures_by_last_option(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]:

@@ -124,7 +124,7 @@ def _metrics(
     evaluation = results.by_controller()
 
     def each(key: str) -> dict[str, Any]:
-        return {k: None if v is None else v["summary"][key] for k, v in evaluation.items()}
+        return {k: None if v is None else v["summary"].get(key) for k, v in evaluation.items()}
 
     budget = run.option_steps + run.chain_steps + results.high_level_steps
     return {
@@ -141,6 +141,7 @@ def _metrics(
         "crossed_obstacle": each("crossed_rate"),
         "progress": each("progress_mean"),
         "falls": each("fall_rate"),
+        "goal_after_miss": each("goal_rate_after_miss"),
         "chain_links": results.chain["summary"].get("links", {}),
         "chain_failures": results.chain["summary"].get("failures_by_last_option", {}),
         "chain_passes": run.chain_passes,

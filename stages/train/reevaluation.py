@@ -82,6 +82,7 @@ def _outcomes(episodes: list[dict[str, Any]]) -> list[EpisodeOutcome]:
             crossed_obstacle=e["crossed_obstacle"],
             fell=e["fell"],
             missed_links=sum(1 for link in e["links"] if not link["reached"]),
+            missed_terminations=e.get("missed_terminations"),
             lateral_offset_max=e.get("lateral_offset_max"),
             end_x=e.get("end_x"),
             end_y=e.get("end_y"),

@@ -201,12 +201,13 @@ def test_task_success_reads_per_controller_dicts_and_single_numbers(tmp_path: Pa
     metrics.update(task_success=0.25, crossed_obstacle=0.5, progress=0.6, falls=0.1)
     path.write_text(json.dumps(raw))
     single = tables.task_success(load_manifest(path).manifest)
-    assert single is not None and single.rows == [["test_train", 0.25, 0.5, 0.6, 0.1]]
+    assert single is not None and single.rows == [["test_train", 0.25, 0.5, 0.6, 0.1, None]]
     metrics.update(
         task_success={"chain": 0.5, "ppo": 0.0},
         crossed_obstacle={"chain": 1.0, "ppo": 0.0},
         progress={"chain": 0.9, "ppo": 0.1},
         falls={"chain": 0.0},
+        goal_after_miss={"chain": 0.4, "ppo": None},
         chain_links={
             "1": {"started": 4, "reached": 0.75},
             "2": {
@@ -221,7 +222,7 @@ def test_task_success_reads_per_controller_dicts_and_single_numbers(tmp_path: Pa
     manifest = load_manifest(path).manifest
     both = tables.task_success(manifest)
     assert both is not None
-    assert both.rows == [["chain", 0.5, 1.0, 0.9, 0.0], ["ppo", 0.0, 0.0, 0.1, None]]
+    assert both.rows == [["chain", 0.5, 1.0, 0.9, 0.0, 0.4], ["ppo", 0.0, 0.0, 0.1, None, None]]
     links = tables.chain_links(manifest)
     assert links is not None
     assert links.rows == [

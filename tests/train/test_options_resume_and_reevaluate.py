@@ -110,7 +110,12 @@ def test_saved_agents_reevaluate_on_fresh_seeded_episodes(tmp_path: Path) -> Non
         assert result.summary.episodes == 3
     chain = first.controllers["chain"]
     assert chain.summary.links and set(chain.summary.links) <= {"1", "2", "3", "4"}
-    assert all(e.missed_links <= 4 for e in chain.episodes)
+    assert all(e.missed_terminations <= e.missed_links <= 4 for e in chain.episodes)
+    missed = [e for e in chain.episodes if e.missed_terminations]
+    assert chain.summary.missed_episode_rate == len(missed) / 3
+    assert chain.summary.goal_rate_after_miss == (
+        sum(e.success for e in missed) / len(missed) if missed else None
+    )
     assert all(e.last_option in chain.summary.links and e.end_x is not None for e in chain.episodes)
     lost = sum(sum(by.values()) for by in chain.summary.failures_by_last_option.values())
     assert lost == sum(not e.success for e in chain.episodes)
@@ -124,6 +129,7 @@ def test_saved_agents_reevaluate_on_fresh_seeded_episodes(tmp_path: Path) -> Non
     assert lower.obstacle_height == 0.7
     metrics = first.as_metrics()
     assert metrics["task_success"].keys() == {"chain", "learned", "ppo"}
+    assert metrics["goal_after_miss"]["ppo"] is None  # a flat policy has no options to miss
     assert metrics["settings"]["seed_offset"] == 9000
 
 
