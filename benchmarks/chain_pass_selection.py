@@ -112,7 +112,9 @@ def replay_run(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
         result = evaluate_controller(
             env_config,
             start,
-            ChainController(snapshot, saved.hold, config.chain.retries),
+            ChainController(
+                snapshot, saved.hold, config.chain.retries, config.chain.retry_features
+            ),
             evaluation.model_copy(update={"video": False}),
             saved.settings.seeds,
         )

@@ -7,6 +7,8 @@ manifest's pinned protocol:
 
 - ``chain``: the fixed chain (the tree's order), as the train stage evaluates it;
 - ``chain_retry``: the chain that reruns an option once when it missed its termination;
+- ``chain_retry_travel``: the same, only when the missed gates include the drive's travel
+  (``base_x``): a drive that stopped short runs on, an arm pose a little off goes on;
 - ``chain_stall5`` / ``chain_stall10``: the chain that ends an option early once it has come
   no closer to its unreached gates for 5 / 10 steps (1 / 2 s);
 - ``chain_limit0.75`` / ``chain_limit1.5``: the chain with every option's step limit scaled
@@ -40,6 +42,7 @@ from benchmarks.saved_runs import load_saved_run
 VARIANTS = (
     "chain",
     "chain_retry",
+    "chain_retry_travel",
     "chain_stall5",
     "chain_stall10",
     "chain_limit0.75",
@@ -144,8 +147,8 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
             "goal": summary["success_rate"],
             "crossed": summary["crossed_rate"],
             "falls": summary["fall_rate"],
-            "missed_some": sum(map(_missed_some, episodes_out)),
-            "goal_when_missed": _goal_when_missed(episodes_out),
+            "missed_some": summary["missed_episode_rate"],
+            "goal_when_missed": summary["goal_rate_after_miss"],
             "failures": _failures(episodes_out),
             "links": summary.get("links", {}),
             "seconds": round(time.perf_counter() - started, 1),
@@ -173,12 +176,9 @@ def _chain_variant(variant: str, library: Any, hold: int) -> Any:
             for e in library.entries
         ]
         return ChainController(scaled, hold)
+    if variant == "chain_retry_travel":
+        return ChainController(library, hold, retries=1, retry_features=["base_x"])
     return ChainController(library, hold, retries=int(variant == "chain_retry"))
-
-
-def _missed_some(episode: dict[str, Any]) -> bool:
-    """Did some option of this episode miss its termination (step limit, fall)?"""
-    return any(not link["reached"] for link in episode.get("links", []))
 
 
 def _failures(episodes: list[dict[str, Any]]) -> dict[str, int]:
@@ -192,12 +192,6 @@ def _failures(episodes: list[dict[str, Any]]) -> dict[str, int]:
         for reason, n in by_reason.items()
     }
     return dict(sorted(out.items(), key=lambda kv: -kv[1]))
-
-
-def _goal_when_missed(episodes: list[dict[str, Any]]) -> float | None:
-    """Goal rate over the episodes in which some option missed its termination."""
-    missed = [e for e in episodes if _missed_some(e)]
-    return None if not missed else sum(bool(e["success"]) for e in missed) / len(missed)
 
 
 def main() -> None:

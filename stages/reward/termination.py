@@ -134,6 +134,15 @@ class Termination:
         self.steps_without_progress = 0 if progressed else self.steps_without_progress + 1
         return bool(self._hit.all())
 
+    def missed_features(self) -> list[str]:
+        """The features the gates not reached yet in this run compare (without latching: every
+        feature of the expression), so a controller can tell a drive that stopped short
+        (``base_x``) from an arm pose a few hundredths off."""
+        if not self.latched:
+            return list(self.expression.features_used)
+        missed = zip(self.gates, self._hit, strict=True)
+        return sorted({name for gate, hit in missed if not hit for name in gate.features_used})
+
     def shortfalls(self) -> dict[str, float | None]:
         """The gates of this run not reached yet: by how much each fell short at its best
         (feature units; None for a gate that is no single comparison or was never seen)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from stages.base import StageSettings
 
@@ -139,6 +139,12 @@ class ChainConfig(BaseModel):
         "its step limit short of its termination before the chain goes on (the chain passes' "
         "rollouts stay plain).",
     )
+    retry_features: list[str] = Field(
+        default_factory=list,
+        description="With retries: rerun only an option whose missed gates compare one of "
+        "these features (['base_x']: a drive that stopped short of its travel; arm poses a "
+        "few hundredths off go on); empty: any option that missed.",
+    )
     keep: Literal["last", "most_completed"] = Field(
         "last",
         description="Which pass's option set the run keeps: the last one, or the one whose "
@@ -146,6 +152,17 @@ class ChainConfig(BaseModel):
         "last set gets one more round of rollouts to be judged by). A pass fine-tunes every "
         "option at once, so it can break a chain the set before had working.",
     )
+
+    @field_validator("retry_features")
+    @classmethod
+    def _known_features(cls, names: list[str]) -> list[str]:
+        from env.features import feature_names
+
+        known = set(feature_names())
+        unknown = [name for name in names if name not in known]
+        if unknown:
+            raise ValueError(f"{', '.join(unknown)}: no such feature (e.g. base_x, q_boom)")
+        return names
 
 
 class HighLevelConfig(BaseModel):

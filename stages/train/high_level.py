@@ -197,7 +197,9 @@ class _OptionRunner:
         if stalled:
             link["stalled"] = True
         if not reached:  # which gates the run missed, and by how much at best
-            link["short_of"] = self.library.terminations[self.current].shortfalls()
+            termination = self.library.terminations[self.current]
+            link["short_of"] = termination.shortfalls()
+            link["missed_features"] = termination.missed_features()
         self.links.append(link)
         self.current = None
 
@@ -289,15 +291,24 @@ class ChainController(_OptionSequence):
 
     With ``retries``, an option that ran into its step limit without reaching its
     termination runs again from where it stopped, up to that many times, before the chain
-    goes on (the simple recovery of the hierarchy issue; 0 = the plain chain).
+    goes on (the simple recovery of the hierarchy issue; 0 = the plain chain). With
+    ``retry_features``, only an option whose missed gates compare one of those features
+    runs again (``["base_x"]``: a drive that stopped short; arm poses a little off go on).
     """
 
     name = "chain"
 
-    def __init__(self, library: OptionLibrary, hold_after: int = 0, retries: int = 0) -> None:
+    def __init__(
+        self,
+        library: OptionLibrary,
+        hold_after: int = 0,
+        retries: int = 0,
+        retry_features: Sequence[str] = (),
+    ) -> None:
         super().__init__(library, hold_after)
         self.next_index = 0
         self.retries = retries
+        self.retry_features = set(retry_features)
         self._retried = 0
 
     def _restart(self) -> None:
@@ -306,7 +317,7 @@ class ChainController(_OptionSequence):
 
     def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
         links = self.runner.links
-        if links and not links[-1]["reached"] and self._retried < self.retries:
+        if links and self._retried < self.retries and self._worth_retrying(links[-1]):
             self._retried += 1
             return int(links[-1]["index"])
         self._retried = 0
@@ -314,6 +325,13 @@ class ChainController(_OptionSequence):
             return None
         self.next_index += 1
         return self.next_index - 1
+
+    def _worth_retrying(self, link: dict[str, Any]) -> bool:
+        if link["reached"]:
+            return False
+        return not self.retry_features or bool(
+            self.retry_features.intersection(link.get("missed_features", ()))
+        )
 
 
 def high_level_observation(

@@ -125,7 +125,9 @@ def _hierarchy(job: TailJob, cfg: OptionsTrainConfig) -> _Hierarchy:
 def _chain_controller(cfg: OptionsTrainConfig, hierarchy: _Hierarchy) -> Any:
     from stages.train.high_level import ChainController
 
-    return ChainController(hierarchy.library, hierarchy.hold, cfg.chain.retries)
+    return ChainController(
+        hierarchy.library, hierarchy.hold, cfg.chain.retries, cfg.chain.retry_features
+    )
 
 
 def _learned_controller(cfg: OptionsTrainConfig, hierarchy: _Hierarchy, model: Any) -> Any:

@@ -94,7 +94,7 @@ def load_option_controllers(
     library = OptionLibrary(entries, env_config, feature_names(env_cfg), config.stall_patience)
     _check_fits(library, env_config)
     hold = hold_after_steps(env_cfg)
-    chain = ChainController(library, hold, config.chain.retries)
+    chain = ChainController(library, hold, config.chain.retries, config.chain.retry_features)
     controllers: dict[str, Any] = {"chain": chain}
     artifacts = ctx.results["train"].artifacts
     if "high_level" in artifacts:

@@ -173,6 +173,32 @@ def test_a_chain_with_retries_reruns_an_option_that_missed_its_termination(clone
         assert not any(link["reached"] for link in controller.links)
 
 
+def test_a_travel_only_retry_reruns_a_drive_that_stopped_short_and_not_an_arm_pose(
+    cloned,
+) -> None:
+    import copy
+
+    from env.features import feature_groups
+    from stages.reward.termination import Termination
+    from stages.train.config import ChainConfig
+
+    library, task_env, _, _ = cloned
+    names = list(library.terminations[0].expression.feature_names)
+    short = copy.copy(library)
+    short.terminations = list(library.terminations)
+    # option 1 must drive 100 m (never reached); option 2 must raise the boom to 40 rad
+    short.terminations[0] = Termination("base_x > 100", names, feature_groups(), latched=True)
+    short.terminations[1] = Termination("q_boom > 40", names, feature_groups(), latched=True)
+    controller = ChainController(short, retries=1, retry_features=["base_x"])
+    run_until_done(controller, task_env, seed=3)
+    ran = [link["option"] for link in controller.links]
+    assert ran[:4] == ["1", "1", "2", "3"]  # the drive ran again, the arm pose went on
+    assert controller.links[0]["missed_features"] == ["base_x"]
+    assert controller.links[2]["missed_features"] == ["q_boom"]
+    with pytest.raises(ValueError, match="base_xx: no such feature"):
+        ChainConfig.model_validate({"retries": 1, "retry_features": ["base_xx"]})
+
+
 def test_the_warm_start_clones_the_demo_order_into_the_learned_high_level(cloned) -> None:
     from stages.train.high_level_imitation import demo_order, teacher_rollouts
 
