@@ -36,17 +36,18 @@ from stages.train.option_env import (
 #: rollouts and each builds a library of every option: loading 24 policies again cost about
 #: 0.8 s per rollout (the chain-pass replay of one run: 48 s instead of 74 s). Deterministic
 #: prediction leaves a policy unchanged, so libraries may share one.
-_LOADED_POLICIES: OrderedDict[tuple[str, int, int], Any] = OrderedDict()
+_LOADED_POLICIES: OrderedDict[tuple[str, int, int, int], Any] = OrderedDict()
 LOADED_POLICIES_KEPT = 256
 
 
 def load_option_policy(path: str) -> Any:
     """The SB3 PPO policy saved at ``path``, loaded once per process while its file is
-    unchanged (a rewritten file, with a new modification time or size, loads anew)."""
+    unchanged (a rewritten file, with a new inode, modification time or size, loads anew:
+    the stage saves by atomic rename, so every save is a new inode)."""
     from stable_baselines3 import PPO
 
     stat = os.stat(path)
-    key = (os.path.realpath(path), stat.st_mtime_ns, stat.st_size)
+    key = (os.path.realpath(path), stat.st_ino, stat.st_mtime_ns, stat.st_size)
     if key in _LOADED_POLICIES:
         _LOADED_POLICIES.move_to_end(key)
         return _LOADED_POLICIES[key]
