@@ -59,13 +59,15 @@ def roll_out_chain(job: ChainRolloutJob) -> ChainRollout:
     from stages.train.option_env import StartStateEnv, termination_reason
     from stages.train.sb3_utils import seed_worker
 
-    seed_worker(job.seed)
     task_env = StartStateEnv(
         job.env_config, job.start_states, job.position_noise, job.velocity_noise, job.env_factory
     )
     library = OptionLibrary(
         job.entries, job.env_config, task_env.base.feature_names, job.stall_patience
     )
+    # seeded after the policies are loaded: SB3's load reseeds the global RNGs, and a worker
+    # that has them cached (load_option_policy) does not load them again
+    seed_worker(job.seed)
     controller = ChainController(library)
     obs, _ = task_env.reset(seed=job.seed)
     controller.reset(task_env)

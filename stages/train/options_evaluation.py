@@ -15,7 +15,9 @@ in the main process, on the env-step budget the hierarchy used, high level inclu
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -178,17 +180,16 @@ def run_tail_job(job: TailJob) -> TailResult:
     from stages.train.sb3_utils import seed_worker
 
     cfg = OptionsTrainConfig.model_validate(job.config)
-    # one torch thread and seeded global RNGs, as every worker of this backend; the high
-    # level's own randomness is seeded by its named streams
-    seed_worker(job.seeds.high_level_training())
     hierarchy = _hierarchy(job, cfg)
+    # one torch thread and seeded global RNGs, as every worker of this backend (after the
+    # policies are loaded: SB3's load reseeds the global RNGs, a cached policy does not);
+    # the high level's own randomness is seeded by its named streams
+    seed_worker(job.seeds.high_level_training())
     result = TailResult(job.controller, {})
     t = time.perf_counter()
+    make_controller: Callable[[], Any]
     if job.controller == "chain":
-
-        def make_controller() -> Any:
-            return _chain_controller(cfg, hierarchy)
-
+        make_controller = partial(_chain_controller, cfg, hierarchy)
         result.evaluation = _evaluate(job, cfg, make_controller())
         result.wall["chain_eval"] = time.perf_counter() - t
     else:
@@ -202,10 +203,7 @@ def run_tail_job(job: TailJob) -> TailResult:
         fit.model.save(str(policy))
         result.curve, result.env_steps, result.notes = fit.curve, fit.env_steps, fit.notes
         result.policy = str(policy)
-
-        def make_controller() -> Any:
-            return _learned_controller(cfg, hierarchy, fit.model)
-
+        make_controller = partial(_learned_controller, cfg, hierarchy, fit.model)
         result.evaluation = _evaluate(job, cfg, make_controller())
         result.wall["high_level"] = time.perf_counter() - t
     if cfg.evaluation.video:
