@@ -155,6 +155,30 @@ class HighLevelFit:
     env_steps: int  # teacher, PPO and selection episodes together: the training budget
     notes: list[str]
     kept: str | None = None  # "fine-tuned" or "cloned" when a selection ran
+    # the cloned policy's weights before fine-tuning, while a selection is still to run
+    cloned: dict[str, Any] | None = None
+
+
+def selection_due(config: Any, fit: HighLevelFit) -> bool:
+    """Whether the fine-tuned and the cloned policy are to be judged against each other:
+    there is a clone, fine-tuning ran, and selection episodes are configured."""
+    return fit.cloned is not None and bool(config.selection_episodes) and bool(config.decisions)
+
+
+def kept_policy(tuned: tuple[float, float], cloned: tuple[float, float]) -> str:
+    """The selection's rule on (goal rate, mean return): the fine-tuned policy stays when it
+    does at least as well as the cloned one."""
+    return "fine-tuned" if tuned >= cloned else "cloned"
+
+
+def selection_note(
+    kept: str, episodes: int, tuned: tuple[float, float], cloned: tuple[float, float]
+) -> str:
+    return (
+        f"kept the {kept} policy (goal rate, return on {episodes} selection "
+        f"episodes: fine-tuned {tuned[0]:.2f}, {tuned[1]:.1f}; cloned {cloned[0]:.2f}, "
+        f"{cloned[1]:.1f})"
+    )
 
 
 def fit_high_level(
@@ -162,12 +186,16 @@ def fit_high_level(
     seeds: Any,
     make_semi: Callable[[int], Any],
     tensorboard_dir: str | None = None,
+    select: bool = True,
 ) -> HighLevelFit:
     """The learned high level: the warm start on the demo order (``config.imitation_*``),
     MaskablePPO for ``config.decisions``, then the better of the two on selection episodes.
 
     ``config`` is a :class:`~stages.train.config.HighLevelConfig`, ``seeds`` the run's
     :class:`~stages.train.seeds.OptionsSeeds`, ``make_semi(env_seed)`` builds a SemiMdpEnv.
+    With ``select=False`` the selection is left to the caller (the train stage judges the two
+    policies on two workers at once): ``fit.cloned`` keeps the clone's weights when
+    :func:`selection_due`, and ``model`` is the fine-tuned policy.
     """
     from stages.train.high_level import train_high_level
 
@@ -183,21 +211,22 @@ def fit_high_level(
     model, curve, cloned = train_high_level(
         semi, config, seeds.high_level_training(), tensorboard_dir, teacher
     )
-    fit = HighLevelFit(model, curve, semi.env_steps, notes)
-    if cloned is not None and config.selection_episodes and config.decisions:
-        judge = make_semi(seeds.high_level_selection_env())
-        chosen = seeds.high_level_selection(config.selection_episodes)
-        tuned_weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
-        tuned = semi_mdp_score(judge, model, chosen)
-        model.policy.load_state_dict(cloned)
-        warm = semi_mdp_score(judge, model, chosen)
-        fit.kept = "fine-tuned" if tuned >= warm else "cloned"
-        if fit.kept == "fine-tuned":
-            model.policy.load_state_dict(tuned_weights)
-        fit.env_steps += judge.env_steps
-        notes.append(
-            f"kept the {fit.kept} policy (goal rate, return on {len(chosen)} selection "
-            f"episodes: fine-tuned {tuned[0]:.2f}, {tuned[1]:.1f}; cloned {warm[0]:.2f}, "
-            f"{warm[1]:.1f})"
-        )
+    fit = HighLevelFit(model, curve, semi.env_steps, notes, cloned=cloned)
+    if not selection_due(config, fit):
+        fit.cloned = None
+        return fit
+    if not select:
+        return fit
+    judge = make_semi(seeds.high_level_selection_env())
+    chosen = seeds.high_level_selection(config.selection_episodes)
+    tuned_weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    tuned = semi_mdp_score(judge, model, chosen)
+    model.policy.load_state_dict(cloned)
+    warm = semi_mdp_score(judge, model, chosen)
+    fit.kept = kept_policy(tuned, warm)
+    if fit.kept == "fine-tuned":
+        model.policy.load_state_dict(tuned_weights)
+    fit.env_steps += judge.env_steps
+    fit.cloned = None
+    notes.append(selection_note(fit.kept, len(chosen), tuned, warm))
     return fit

@@ -5,15 +5,24 @@ evaluating the learned high level (a semi-MDP over the options), the flat PPO ba
 the same env-step budget, and filming each controller's best episode. Every controller is
 evaluated on the same seeded episodes from the reference demo's first state.
 
-The chain's part (evaluation, film) and the learned high level's part (training,
-evaluation, film) do not depend on each other, so they are two :class:`TailJob` items on
-the manifest's runner: with two workers they run side by side instead of one after the
-other in the main process while the workers sit idle. The flat baseline trains afterwards
-in the main process, on the env-step budget the hierarchy used, high level included.
+The work after training runs on the manifest's runner in two rounds, so that two workers
+share it instead of one working while the other waits:
+
+1. the chain's part (evaluation, film) beside the learned high level's training (warm
+   start, fine-tuning), as two :class:`TailJob` items;
+2. when the high level's selection is due, the fine-tuned and the cloned policy judged on
+   the selection episodes and evaluated, one :class:`CandidateJob` each, side by side.
+
+A learned controller whose best episode is the chain's (same seed, same options, same steps)
+gets a copy of the chain's film: the seeded reset and the deterministic policies make it the
+same episode, so filming it again would render the same frames. The flat baseline trains
+afterwards in the main process, on the env-step budget the hierarchy used, high level
+included.
 """
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -75,7 +84,31 @@ class TailResult:
     curve: list[dict[str, float]] = field(default_factory=list)  # the high level's
     env_steps: int = 0  # the high level's training and selection
     policy: str | None = None  # the high level's saved policy
+    # when the selection is due: label ("fine-tuned", "cloned") -> that policy's saved file
+    candidates: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    wall: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class CandidateJob:
+    """One of the learned high level's two policies, to judge and evaluate on a worker."""
+
+    tail: TailJob
+    label: str  # "fine-tuned" or "cloned"
+    policy: str  # its saved MaskablePPO
+    chain_best: dict[str, Any]  # the chain's best episode: filmed already
+
+
+@dataclass
+class CandidateResult:
+    """A :class:`CandidateJob`'s selection score, evaluation and, when needed, film."""
+
+    label: str
+    score: tuple[float, float]  # (goal rate, mean return) on the selection episodes
+    selection_steps: int  # env steps of those episodes: part of the training budget
+    evaluation: dict[str, Any]
+    video: str | None = None  # None: its best episode is the chain's (or no video)
     wall: dict[str, float] = field(default_factory=dict)
 
 
@@ -169,58 +202,131 @@ def _evaluate(job: TailJob, cfg: OptionsTrainConfig, controller: Any) -> dict[st
     )
 
 
-def run_tail_job(job: TailJob) -> TailResult:
-    """The chain's or the learned high level's evaluation, and its best episode filmed.
+def same_episode(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two evaluated episodes are one and the same: same seed, steps, return and
+    end position, and the same options for the same number of steps."""
 
-    Top level, so that any worker of the manifest's runner can run it. The learned high
-    level is the warm-started, fine-tuned and selected policy of
-    :func:`stages.train.high_level_imitation.fit_high_level`.
+    def path(e: dict[str, Any]) -> list[tuple[Any, ...]]:
+        return [(link["option"], link["steps"], link["reached"]) for link in e["links"]]
+
+    keys = ("seed", "steps", "return", "end_x", "end_y", "reason")
+    return all(a[k] == b[k] for k in keys) and path(a) == path(b)
+
+
+def _film(job: TailJob, cfg: OptionsTrainConfig, controller: Any, seed: int, name: str) -> str:
+    """The episode ``seed`` re-run with rendering (the seeded reset and the deterministic
+    policies make it the evaluated episode) by a fresh ``controller``."""
+    return str(
+        film_controller(
+            job.env_config,
+            job.task_start,
+            controller,
+            cfg.evaluation,
+            seed,
+            Path(job.out_dir) / f"best_episode_{name}.mp4",
+        )
+    )
+
+
+def run_tail_job(job: TailJob) -> TailResult:
+    """The chain's evaluation and its best episode filmed, or the learned high level's
+    training (:func:`stages.train.high_level_imitation.fit_high_level`).
+
+    Top level, so that any worker of the manifest's runner can run it. When the high level's
+    selection is due, the learned job saves both policies (``result.candidates``) for
+    :func:`run_candidate_job`; otherwise it evaluates and films the one it trained.
     """
     from stages.train.high_level_imitation import fit_high_level
-    from stages.train.sb3_utils import seed_worker
 
     cfg = OptionsTrainConfig.model_validate(job.config)
     hierarchy = _hierarchy(job, cfg)
     # one torch thread and seeded global RNGs, as every worker of this backend (after the
     # policies are loaded: SB3's load reseeds the global RNGs, a cached policy does not);
     # the high level's own randomness is seeded by its named streams
-    seed_worker(job.seeds.high_level_training())
+    _seed(job)
     result = TailResult(job.controller, {})
     t = time.perf_counter()
-    make_controller: Callable[[], Any]
     if job.controller == "chain":
-        make_controller = partial(_chain_controller, cfg, hierarchy)
+        make_controller: Callable[[], Any] = partial(_chain_controller, cfg, hierarchy)
         result.evaluation = _evaluate(job, cfg, make_controller())
         result.wall["chain_eval"] = time.perf_counter() - t
-    else:
-        fit = fit_high_level(
-            cfg.high_level,
-            job.seeds,
-            lambda env_seed: _semi_mdp(job, cfg, hierarchy, env_seed),
-            str(Path(job.out_dir) / "tensorboard"),  # beside the options' runs
-        )
-        policy = Path(job.out_dir) / "high_level.zip"
-        fit.model.save(str(policy))
-        result.curve, result.env_steps, result.notes = fit.curve, fit.env_steps, fit.notes
-        result.policy = str(policy)
-        make_controller = partial(_learned_controller, cfg, hierarchy, fit.model)
-        result.evaluation = _evaluate(job, cfg, make_controller())
+        if cfg.evaluation.video:
+            t = time.perf_counter()
+            seed = best_episode(result.evaluation["episodes"])["seed"]
+            result.video = _film(job, cfg, make_controller(), seed, "chain")
+            result.wall["video"] = time.perf_counter() - t
+        return result
+
+    fit = fit_high_level(
+        cfg.high_level,
+        job.seeds,
+        lambda env_seed: _semi_mdp(job, cfg, hierarchy, env_seed),
+        str(Path(job.out_dir) / "tensorboard"),  # beside the options' runs
+        select=False,
+    )
+    result.curve, result.env_steps, result.notes = fit.curve, fit.env_steps, fit.notes
+    policy = Path(job.out_dir) / "high_level.zip"
+    if fit.cloned is not None:  # the selection is due: both policies go to round two
+        tuned = Path(job.out_dir) / "high_level_fine_tuned.zip"
+        fit.model.save(str(tuned))
+        fit.model.policy.load_state_dict(fit.cloned)
+        cloned = Path(job.out_dir) / "high_level_cloned.zip"
+        fit.model.save(str(cloned))
+        result.candidates = {"fine-tuned": str(tuned), "cloned": str(cloned)}
         result.wall["high_level"] = time.perf_counter() - t
+        return result
+    fit.model.save(str(policy))
+    result.policy = str(policy)
+    make_controller = partial(_learned_controller, cfg, hierarchy, fit.model)
+    result.evaluation = _evaluate(job, cfg, make_controller())
+    result.wall["high_level"] = time.perf_counter() - t
     if cfg.evaluation.video:
-        # the best episode re-run with rendering (the seeded reset and the deterministic
-        # policies make it the same episode), by a fresh controller
         t = time.perf_counter()
-        video = film_controller(
-            job.env_config,
-            job.task_start,
-            make_controller(),
-            cfg.evaluation,
-            best_episode(result.evaluation["episodes"])["seed"],
-            Path(job.out_dir) / f"best_episode_{job.controller}.mp4",
-        )
-        result.video = str(video)
+        seed = best_episode(result.evaluation["episodes"])["seed"]
+        result.video = _film(job, cfg, make_controller(), seed, "learned")
         result.wall["video"] = time.perf_counter() - t
     return result
+
+
+def run_candidate_job(job: CandidateJob) -> CandidateResult:
+    """One of the high level's two policies: its score on the selection episodes (what
+    :func:`~stages.train.high_level_imitation.fit_high_level` judges them by), its evaluation
+    on the task's episodes, and its best episode filmed unless that is the chain's.
+
+    The evaluation of the policy the selection drops is discarded; the choice rests on the
+    selection episodes alone.
+    """
+    from sb3_contrib import MaskablePPO
+
+    from stages.train.high_level_imitation import semi_mdp_score
+
+    tail = job.tail
+    cfg = OptionsTrainConfig.model_validate(tail.config)
+    hierarchy = _hierarchy(tail, cfg)
+    model = MaskablePPO.load(job.policy, device="cpu")
+    _seed(tail)  # after the loads, as in run_tail_job
+    t = time.perf_counter()
+    judge = _semi_mdp(tail, cfg, hierarchy, tail.seeds.high_level_selection_env())
+    score = semi_mdp_score(
+        judge, model, tail.seeds.high_level_selection(cfg.high_level.selection_episodes)
+    )
+    make_controller = partial(_learned_controller, cfg, hierarchy, model)
+    evaluation = _evaluate(tail, cfg, make_controller())
+    result = CandidateResult(job.label, score, judge.env_steps, evaluation)
+    result.wall["high_level"] = time.perf_counter() - t
+    best = best_episode(evaluation["episodes"])
+    if cfg.evaluation.video and not same_episode(best, job.chain_best):
+        t = time.perf_counter()
+        name = "learned" if job.label == "fine-tuned" else "learned_cloned"
+        result.video = _film(tail, cfg, make_controller(), best["seed"], name)
+        result.wall["video"] = time.perf_counter() - t
+    return result
+
+
+def _seed(job: TailJob) -> None:
+    from stages.train.sb3_utils import seed_worker
+
+    seed_worker(job.seeds.high_level_training())
 
 
 def _train_baseline(run: OptionsRun, budget: int) -> Any:
@@ -250,6 +356,48 @@ def _episode_key(e: dict[str, Any]) -> tuple:
     return (e["success"], e["crossed_obstacle"], e["max_progress"], e["return"])
 
 
+def _select_high_level(
+    run: OptionsRun, job: TailJob, learned: TailResult, results: ControllerResults
+) -> None:
+    """Round two: the fine-tuned and the cloned policy judged and evaluated side by side;
+    the kept one becomes ``high_level.zip`` and the learned controller's results.
+
+    Updates ``learned`` in place (its notes, training env steps, policy, wall times) as if
+    :func:`~stages.train.high_level_imitation.fit_high_level` had selected.
+    """
+    from stages.train.high_level_imitation import kept_policy, selection_note
+
+    chain_best = best_episode(results.chain["episodes"])
+    candidates = [
+        CandidateJob(job, label, path, chain_best) for label, path in learned.candidates.items()
+    ]
+    judged = {r.label: r for r in run.ctx.map(run_candidate_job, candidates)}
+    tuned, cloned = judged["fine-tuned"], judged["cloned"]
+    kept = judged[kept_policy(tuned.score, cloned.score)]
+    episodes = run.config.high_level.selection_episodes
+    learned.notes.append(selection_note(kept.label, episodes, tuned.score, cloned.score))
+    learned.env_steps += tuned.selection_steps + cloned.selection_steps
+    policy = Path(job.out_dir) / "high_level.zip"
+    shutil.copyfile(learned.candidates[kept.label], policy)
+    learned.policy = str(policy)
+    for r in judged.values():
+        for key, seconds in r.wall.items():
+            learned.wall[key] = learned.wall.get(key, 0.0) + seconds
+    results.learned = kept.evaluation
+    if not run.config.evaluation.video:
+        return
+    film = Path(job.out_dir) / "best_episode_learned.mp4"
+    for dropped in judged.values():
+        if dropped is not kept and dropped.video is not None:
+            Path(dropped.video).unlink(missing_ok=True)
+    if kept.video is None:  # its best episode is the chain's: the same frames
+        shutil.copyfile(results.videos["chain"], film)
+        learned.notes.append("its best episode is the chain's: the chain's film, copied")
+    elif Path(kept.video) != film:
+        shutil.move(kept.video, film)
+    results.videos["learned"] = film
+
+
 def evaluate_options(run: OptionsRun) -> ControllerResults:
     """The chain, the learned high level and the flat baseline on the task; the best film.
 
@@ -263,19 +411,23 @@ def evaluate_options(run: OptionsRun) -> ControllerResults:
     jobs = _tail_jobs(run)
     t = time.perf_counter()
     tails = {r.controller: r for r in run.ctx.map(run_tail_job, jobs)}
-    run.wall["evaluation"] = time.perf_counter() - t
-
     results = ControllerResults(chain=tails["chain"].evaluation, entries=jobs[0].entries)
+    if tails["chain"].video is not None:
+        results.videos["chain"] = Path(tails["chain"].video)
+    learned = tails.get("learned")
+    if learned is not None and learned.candidates:
+        _select_high_level(run, jobs[1], learned, results)
+    elif learned is not None:
+        results.learned = learned.evaluation
+        if learned.video is not None:
+            results.videos["learned"] = Path(learned.video)
+    run.wall["evaluation"] = time.perf_counter() - t
     for tail in tails.values():
         for note in tail.notes:
             run.ctx.log(f"train[options]: high level: {note}")
         for key, seconds in tail.wall.items():
             run.wall[key] = run.wall.get(key, 0.0) + seconds
-        if tail.video is not None:
-            results.videos[tail.controller] = Path(tail.video)
-    learned = tails.get("learned")
     if learned is not None:
-        results.learned = learned.evaluation
         results.high_level_curve, results.high_level_steps = learned.curve, learned.env_steps
         results.high_level_policy = None if learned.policy is None else Path(learned.policy)
 

@@ -204,6 +204,15 @@ def test_options_backend_learns_options_and_reports_everything(tmp_path: Path) -
     assert any(name.startswith("option_2_chain0") for name in runs)
     assert "time/fps" in tensorboard_scalars(board / "high_level_1")
     assert (ctx.stage_dir / "ppo" / "tensorboard" / "ppo_1").is_dir()
+    # the high level's selection ran as its own round: both policies judged, the kept one is
+    # high_level.zip, byte for byte
+    kept = [line for line in logged if "high level: kept the" in line]
+    assert len(kept) == 1 and "on 8 selection episodes" in kept[0]
+    label = "fine_tuned" if "kept the fine-tuned" in kept[0] else "cloned"
+    folder = ctx.stage_dir / "options"
+    candidate = (folder / f"high_level_{label}.zip").read_bytes()
+    assert (folder / "high_level.zip").read_bytes() == candidate
+    assert ctx.abs(out.artifacts["high_level"]) == folder / "high_level.zip"
 
 
 def test_every_demo_adds_its_aligned_phase_to_each_option(tmp_path: Path) -> None:
@@ -367,3 +376,20 @@ def test_a_drive_option_may_steer_the_axles_it_drives(tmp_path: Path) -> None:
     assert steer and all(drive.spec.action_mask[i] == 1 for i in steer)
     assert all(plain.options[0].spec.action_mask[i] == 0 for i in steer)  # commands too small
     np.testing.assert_array_equal(steering[1].spec.action_mask, boom.spec.action_mask)
+
+
+def test_the_same_episode_is_the_same_seed_path_and_end() -> None:
+    from stages.train.options_evaluation import same_episode
+
+    links = [
+        {"option": "1", "steps": 12, "reached": True},
+        {"option": "2", "steps": 30, "reached": False},
+    ]
+    end = {"end_x": 9.0, "end_y": 0.1, "reason": "goal"}
+    chain = {"seed": 5, "steps": 42, "return": 3.5, **end, "links": links}
+    assert same_episode(chain, dict(chain, links=[dict(link) for link in links]))
+    # another seed, another option's steps, another end: another episode, filmed again
+    assert not same_episode(chain, dict(chain, seed=6))
+    retried = [links[0], dict(links[1], steps=20), {"option": "2", "steps": 10, "reached": True}]
+    assert not same_episode(chain, dict(chain, links=retried))
+    assert not same_episode(chain, dict(chain, end_y=0.2))
