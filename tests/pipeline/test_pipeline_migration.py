@@ -244,3 +244,16 @@ def test_the_shipped_manifests_use_the_default_physics() -> None:
             continue
         assert env.physics_dt == EnvConfig().physics_dt == 0.01, name
         assert env.physics == EnvConfig().physics, name
+
+
+def test_the_reference_physics_experiment_is_stepping_json_on_the_earlier_physics() -> None:
+    """Its quality comparison is paired: everything but the env's physics is the default
+    job's, so a change to ``stepping.json``'s stages must be made there too."""
+    folder = Path(__file__).parents[2] / "manifests"
+    reference = load_manifest(folder / "experiments" / "reference_physics.json").manifest
+    default = load_manifest(folder / "stepping.json").manifest
+    assert reference.stages == default.stages
+    assert reference.runner == default.runner
+    physics = {"physics_dt", "physics"}
+    assert reference.env.model_dump(exclude=physics) == default.env.model_dump(exclude=physics)
+    assert reference.env.physics != default.env.physics
