@@ -365,3 +365,27 @@ def test_a_worker_loads_each_option_policy_once_until_its_file_changes(cloned, t
     obs = np.zeros(second.observation_space.shape, dtype=np.float32)
     expected = library.policies[1].predict(obs, deterministic=True)[0]
     assert np.allclose(second.predict(obs, deterministic=True)[0], expected)
+
+
+def test_one_changed_decision_starts_the_chosen_option_and_the_chain_goes_on_from_it(
+    cloned,
+) -> None:
+    import copy
+    import dataclasses
+
+    from benchmarks.recovery_headroom import OneChangeChain, change_points
+
+    library, task_env, _, _ = cloned
+    short = copy.copy(library)  # every option runs into its step limit: all are misses
+    short.entries = [dataclasses.replace(e, step_limit=1) for e in library.entries]
+    controller = OneChangeChain(short, 0, at=2, choice=0)  # "back to 1" after 1 and 2
+    run_until_done(controller, task_env, seed=3)
+    assert [link["option"] for link in controller.links] == ["1", "2", "1", "2", "3", "4"]
+    # every missed link is a change point; changes outside the library are left out
+    episode = {"links": controller.links[:2]}
+    assert change_points(episode, len(short)) == [
+        (1, "retry", 0), (1, "skip", 2), (2, "retry", 1), (2, "back", 0), (2, "skip", 3)
+    ]  # fmt: skip
+    # a link the env ended (a fall) is no choice point
+    fell = dict(controller.links[0], env_reason="tipped")
+    assert change_points({"links": [fell]}, len(short)) == []

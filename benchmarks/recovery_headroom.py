@@ -1,0 +1,170 @@
+"""Benchmark: how many of the chain's failed episodes one other choice of option would save.
+
+The hierarchy issue asks the learned high level to beat the fixed chain through recovery:
+after an option misses its termination, choose better than "the next one in the tree's
+order". This measures the room for that on finished ``options`` runs (the child manifests
+of an ``arter sweep``), nothing retrained: for every evaluation episode the chain fails,
+and for every link of it that missed its termination (ran into its step limit or stalled;
+links the env ended are no choice point), the same seeded episode is run again with one
+decision changed there, the chain's order going on from the option chosen:
+
+- ``retry``: the option that missed, again, from where it stopped;
+- ``back``: the option before it;
+- ``skip``: the option after the next one.
+
+An episode counts as *rescued* when some single change reaches the goal. Because the
+episodes and the options are deterministic, the replay up to the changed decision is the
+evaluated episode itself. The rescued share bounds what one recovery decision per episode
+can add to the chain's goal rate (several changes in one episode are not tried).
+
+    python -m benchmarks.recovery_headroom DIR_OR_MANIFESTS... [--episodes 40]
+        [--seed-offset 9000] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.high_level_variants import _manifests
+from benchmarks.saved_runs import load_saved_run
+from stages.train.high_level import ChainController, OptionLibrary
+
+CHANGES = ("retry", "back", "skip")
+
+
+class OneChangeChain(ChainController):
+    """The chain with one decision changed: once ``at`` links have run, it starts option
+    ``choice`` instead of the next one, and goes on in the tree's order from there (with the
+    run's own retry settings everywhere else)."""
+
+    def __init__(
+        self, library: OptionLibrary, hold_after: int, at: int, choice: int, **chain: Any
+    ) -> None:
+        super().__init__(library, hold_after, **chain)
+        self.at, self.choice = at, choice
+
+    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        if len(self.runner.links) == self.at:
+            self.next_index = self.choice + 1
+            return self.choice
+        return super()._next_option(obs, raw)
+
+
+def change_points(episode: dict[str, Any], n_options: int) -> list[tuple[int, str, int]]:
+    """(links run so far, change, option to start) for every link of ``episode`` that missed
+    its termination, one row per change that names an option of the library."""
+    points = []
+    for position, link in enumerate(episode["links"]):
+        if link["reached"] or "env_reason" in link:
+            continue
+        index = int(link["index"])
+        for change, choice in (("retry", index), ("back", index - 1), ("skip", index + 2)):
+            if 0 <= choice < n_options:
+                points.append((position + 1, change, choice))
+    return points
+
+
+def headroom(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
+    """The chain's evaluation of one run and, per failed episode, what one change gives."""
+    from stages.train.config import EvaluationConfig
+    from stages.train.evaluation import evaluate_controller
+
+    saved = load_saved_run(manifest, episodes, offset)
+    library, hold, protocol = saved.library, saved.hold, saved.protocol
+    evaluation = EvaluationConfig(
+        episodes=1, start_noise=protocol.start_noise, max_steps=protocol.max_steps, video=False
+    )
+
+    def run(controller: Any, seeds: list[int]) -> list[dict[str, Any]]:
+        out = evaluate_controller(
+            saved.env_config, saved.task_start, controller, evaluation, seeds, None
+        )
+        return list(out["episodes"])
+
+    chain_cfg = saved.config.chain
+    retry = {"retries": chain_cfg.retries, "retry_features": chain_cfg.retry_features}
+    started = time.perf_counter()
+    chain = run(ChainController(library, hold, **retry), list(saved.settings.seeds))
+    failed = [e for e in chain if not e["success"]]
+    tried = {change: 0 for change in CHANGES}
+    rescued_by = {change: 0 for change in CHANGES}
+    rescued, details = 0, []
+    for episode in failed:
+        saves = []
+        for at, change, choice in change_points(episode, len(library)):
+            tried[change] += 1
+            (again,) = run(OneChangeChain(library, hold, at, choice, **retry), [episode["seed"]])
+            if again["success"]:
+                saves.append(f"{change} {library.entries[choice].node_id} after link {at}")
+        for change in CHANGES:
+            rescued_by[change] += any(s.startswith(change + " ") for s in saves)
+        rescued += bool(saves)
+        details.append(
+            {
+                "seed": episode["seed"],
+                "reason": episode["reason"],
+                "missed": episode["missed_terminations"],
+                "saved_by": saves,
+            }
+        )
+    n = len(chain)
+    return {
+        "manifest": str(manifest),
+        "episodes": n,
+        "chain_goal": sum(e["success"] for e in chain) / n,
+        "failed": len(failed),
+        "rescued": rescued,
+        "rescued_by": rescued_by,
+        "changes_tried": tried,
+        "goal_with_one_change": (n - len(failed) + rescued) / n,
+        "failures": details,
+        "seconds": round(time.perf_counter() - started, 1),
+    }
+
+
+def main() -> None:
+    from pipeline.compare import statistics
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="+", help="sweep folders or finished child manifests")
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--seed-offset", type=int, default=9000)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    runs = []
+    for manifest in _manifests(args.paths):
+        row = headroom(manifest, args.episodes, args.seed_offset)
+        runs.append(row)
+        if not args.json:
+            print(
+                f"{manifest.name}: chain {row['chain_goal']:.3f}, {row['rescued']}/"
+                f"{row['failed']} failed episodes saved by one change "
+                f"({', '.join(f'{c} {k}' for c, k in row['rescued_by'].items())}), "
+                f"{row['seconds']} s",
+                flush=True,
+            )
+    summary = {
+        key: {**statistics(values), "per_run": values}
+        for key in ("chain_goal", "goal_with_one_change")
+        if (values := [r[key] for r in runs])
+    }
+    if args.json:
+        out = {"episodes": args.episodes, "seed_offset": args.seed_offset, "runs": runs}
+        print(json.dumps({**out, "summary": summary}))
+        return
+    print(f"\n{len(runs)} runs, {args.episodes} episodes each from seed {args.seed_offset}")
+    for name, row in summary.items():
+        print(
+            f"{name:22s} {row['mean']:.3f} [{row['ci_low']}, {row['ci_high']}]  "
+            + ", ".join(f"{v:.3f}" for v in row["per_run"])
+        )
+
+
+if __name__ == "__main__":
+    main()
