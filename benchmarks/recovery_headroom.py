@@ -17,6 +17,11 @@ episodes and the options are deterministic, the replay up to the changed decisio
 evaluated episode itself. The rescued share bounds what one recovery decision per episode
 can add to the chain's goal rate (several changes in one episode are not tried).
 
+A changed decision also changes the rest of a contact-rich episode, so some rescues may be
+chance rather than a better choice. The control (``--control N``) applies the same changes
+to N episodes the chain wins and counts how often they lose them: per change, the rate at
+which changes save failed episodes beside the rate at which they break won ones.
+
     python -m benchmarks.recovery_headroom DIR_OR_MANIFESTS... [--episodes 40]
         [--seed-offset 9000] [--json]
 """
@@ -70,7 +75,7 @@ def change_points(episode: dict[str, Any], n_options: int) -> list[tuple[int, st
     return points
 
 
-def headroom(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
+def headroom(manifest: Path, episodes: int, offset: int, control: int = 0) -> dict[str, Any]:
     """The chain's evaluation of one run and, per failed episode, what one change gives."""
     from stages.train.config import EvaluationConfig
     from stages.train.evaluation import evaluate_controller
@@ -113,6 +118,13 @@ def headroom(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
                 "saved_by": saves,
             }
         )
+    broken = control_tried = 0
+    for episode in [e for e in chain if e["success"]][:control]:
+        for at, _, choice in change_points(episode, len(library)):
+            control_tried += 1
+            (again,) = run(OneChangeChain(library, hold, at, choice, **retry), [episode["seed"]])
+            broken += not again["success"]
+    saves = sum(len(d["saved_by"]) for d in details)
     n = len(chain)
     return {
         "manifest": str(manifest),
@@ -123,6 +135,11 @@ def headroom(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
         "rescued_by": rescued_by,
         "changes_tried": tried,
         "goal_with_one_change": (n - len(failed) + rescued) / n,
+        # per change: how often it saves a failed episode, how often it breaks a won one
+        "save_rate_per_change": saves / max(sum(tried.values()), 1),
+        "control_episodes": min(control, n - len(failed)),
+        "control_changes": control_tried,
+        "break_rate_per_change": broken / control_tried if control_tried else None,
         "failures": details,
         "seconds": round(time.perf_counter() - started, 1),
     }
@@ -135,18 +152,22 @@ def main() -> None:
     parser.add_argument("paths", nargs="+", help="sweep folders or finished child manifests")
     parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--seed-offset", type=int, default=9000)
+    parser.add_argument(
+        "--control", type=int, default=10, help="won episodes to apply the changes to (0: none)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     runs = []
     for manifest in _manifests(args.paths):
-        row = headroom(manifest, args.episodes, args.seed_offset)
+        row = headroom(manifest, args.episodes, args.seed_offset, args.control)
         runs.append(row)
         if not args.json:
             print(
                 f"{manifest.name}: chain {row['chain_goal']:.3f}, {row['rescued']}/"
                 f"{row['failed']} failed episodes saved by one change "
-                f"({', '.join(f'{c} {k}' for c, k in row['rescued_by'].items())}), "
-                f"{row['seconds']} s",
+                f"({', '.join(f'{c} {k}' for c, k in row['rescued_by'].items())}); per "
+                f"change: saves {row['save_rate_per_change']:.2f} of failed, breaks "
+                f"{row['break_rate_per_change'] or 0:.2f} of won; {row['seconds']} s",
                 flush=True,
             )
     summary = {
