@@ -118,13 +118,18 @@ def headroom(manifest: Path, episodes: int, offset: int, control: int = 0) -> di
                 "saved_by": saves,
             }
         )
-    broken = control_tried = 0
+    control_tried = {change: 0 for change in CHANGES}
+    broken_by = {change: 0 for change in CHANGES}
     for episode in [e for e in chain if e["success"]][:control]:
-        for at, _, choice in change_points(episode, len(library)):
-            control_tried += 1
+        for at, change, choice in change_points(episode, len(library)):
+            control_tried[change] += 1
             (again,) = run(OneChangeChain(library, hold, at, choice, **retry), [episode["seed"]])
-            broken += not again["success"]
+            broken_by[change] += not again["success"]
     saves = sum(len(d["saved_by"]) for d in details)
+    saves_by = {
+        c: sum(s.startswith(c + " ") for d in details for s in d["saved_by"]) for c in CHANGES
+    }
+    broken, changed = sum(broken_by.values()), sum(control_tried.values())
     n = len(chain)
     return {
         "manifest": str(manifest),
@@ -138,8 +143,15 @@ def headroom(manifest: Path, episodes: int, offset: int, control: int = 0) -> di
         # per change: how often it saves a failed episode, how often it breaks a won one
         "save_rate_per_change": saves / max(sum(tried.values()), 1),
         "control_episodes": min(control, n - len(failed)),
-        "control_changes": control_tried,
-        "break_rate_per_change": broken / control_tried if control_tried else None,
+        "control_changes": changed,
+        "break_rate_per_change": broken / changed if changed else None,
+        "by_change": {
+            c: {
+                "save_rate": saves_by[c] / tried[c] if tried[c] else None,
+                "break_rate": broken_by[c] / control_tried[c] if control_tried[c] else None,
+            }
+            for c in CHANGES
+        },
         "failures": details,
         "seconds": round(time.perf_counter() - started, 1),
     }
