@@ -147,6 +147,9 @@ def headroom(manifest: Path, episodes: int, offset: int, control: int = 0) -> di
         "break_rate_per_change": broken / changed if changed else None,
         "by_change": {
             c: {
+                "saves": saves_by[c],
+                "breaks": broken_by[c],
+                "control_changes": control_tried[c],
                 "save_rate": saves_by[c] / tried[c] if tried[c] else None,
                 "break_rate": broken_by[c] / control_tried[c] if control_tried[c] else None,
             }
