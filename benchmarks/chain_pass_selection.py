@@ -24,15 +24,19 @@ last set's, per run, and as means with 95 % bootstrap intervals over runs.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from benchmarks.high_level_variants import _manifests
-from benchmarks.saved_runs import load_saved_run
+from benchmarks.saved_runs import (
+    load_saved_run,
+    manifests_named,
+    over_runs,
+    print_over_runs,
+    replay_arguments,
+)
 
 
 def snapshot_paths(options_dir: Path, node_ids: list[str], rounds: int) -> list[list[str]]:
@@ -139,16 +143,10 @@ def replay_run(manifest: Path, episodes: int, offset: int) -> dict[str, Any]:
 
 
 def main() -> None:
-    from pipeline.compare import statistics
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("paths", nargs="+", help="sweep folders or finished child manifests")
-    parser.add_argument("--episodes", type=int, default=40)
-    parser.add_argument("--seed-offset", type=int, default=9000)
+    parser = replay_arguments(__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=1, help="runs replayed at once")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
-    manifests = _manifests(args.paths)
+    manifests = manifests_named(args.paths)
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         futures = [pool.submit(replay_run, m, args.episodes, args.seed_offset) for m in manifests]
         runs = []
@@ -163,10 +161,7 @@ def main() -> None:
                     f"{manifest.name}: completed/goal {cells}; selected {run['selected']}",
                     flush=True,
                 )
-    summary = {
-        key: {**statistics([r[key] for r in runs]), "per_run": [r[key] for r in runs]}
-        for key in ("goal_last", "goal_selected")
-    }
+    summary = over_runs({key: [r[key] for r in runs] for key in ("goal_last", "goal_selected")})
     mismatched = [
         (r["manifest"], s["set"])
         for r in runs
@@ -176,16 +171,7 @@ def main() -> None:
     if args.json:
         print(json.dumps({"runs": runs, "summary": summary, "mismatched": mismatched}))
         return
-    for key, stats in summary.items():
-        interval = (
-            f" [{stats['ci_low']:.3f}, {stats['ci_high']:.3f}]"
-            if stats["ci_low"] is not None
-            else ""
-        )
-        print(
-            f"{key}: {stats['mean']:.3f}{interval}"
-            f" per run {', '.join(f'{v:.3f}' for v in stats['per_run'])}"
-        )
+    print_over_runs(summary, f"{len(runs)} runs", width=14)
     if mismatched:
         print(f"training rollouts not reproduced: {mismatched}")
 

@@ -31,13 +31,18 @@ with its 95 % bootstrap interval over runs (``pipeline.compare.statistics``).
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks.saved_runs import load_saved_run
+from benchmarks.saved_runs import (
+    load_saved_run,
+    manifests_named,
+    over_runs,
+    print_over_runs,
+    replay_arguments,
+)
 
 VARIANTS = (
     "chain",
@@ -52,24 +57,6 @@ VARIANTS = (
     "learned_tuned",
     "learned_tuned_masked",
 )
-
-
-def _manifests(paths: list[str]) -> list[Path]:
-    """Manifests named one by one, and a sweep folder's children as its sweep.json lists them
-    (other JSON files kept beside them, such as saved evaluations, are not manifests)."""
-    from pipeline.sweep import load_spec
-
-    out: list[Path] = []
-    for raw in paths:
-        path = Path(raw)
-        if path.is_dir():
-            spec = load_spec(path)
-            if spec is None:
-                raise SystemExit(f"error: {path}: a folder without sweep.json")
-            out.extend(path / c.manifest for c in spec.children)
-        else:
-            out.append(path)
-    return out
 
 
 def _high_level_settings(variant: str, base: Any) -> Any:
@@ -195,45 +182,29 @@ def _failures(episodes: list[dict[str, Any]]) -> dict[str, int]:
 
 
 def main() -> None:
-    from pipeline.compare import statistics
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("paths", nargs="+", help="sweep folders or finished child manifests")
-    parser.add_argument("--episodes", type=int, default=40)
-    parser.add_argument("--seed-offset", type=int, default=9000)
+    parser = replay_arguments(__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     runs = []
-    for manifest in _manifests(args.paths):
+    for manifest in manifests_named(args.paths):
         run = evaluate_run(manifest, args.variants, args.episodes, args.seed_offset)
         runs.append(run)
         if not args.json:
             cells = ", ".join(f"{v} {r['goal']:.3f}" for v, r in run["variants"].items())
             print(f"{manifest.name}: goal {cells}", flush=True)
-    summary = {}
-    for variant in args.variants:
-        for key in ("goal", "crossed", "falls"):
-            values = [r["variants"][variant][key] for r in runs]
-            summary[f"{variant}.{key}"] = {**statistics(values), "per_run": values}
+    summary = over_runs(
+        {
+            f"{variant}.{key}": [r["variants"][variant][key] for r in runs]
+            for variant in args.variants
+            for key in ("goal", "crossed", "falls")
+        }
+    )
     if args.json:
-        print(
-            json.dumps(
-                {
-                    "episodes": args.episodes,
-                    "seed_offset": args.seed_offset,
-                    "runs": runs,
-                    "summary": summary,
-                }
-            )
-        )
+        out = {"episodes": args.episodes, "seed_offset": args.seed_offset, "runs": runs}
+        print(json.dumps({**out, "summary": summary}))
         return
-    print(f"\n{len(runs)} runs, {args.episodes} episodes each from seed {args.seed_offset}")
-    for name, row in summary.items():
-        print(
-            f"{name:32s} {row['mean']:.3f} [{row['ci_low']}, {row['ci_high']}]  "
-            + ", ".join(f"{v:.3f}" for v in row["per_run"])
-        )
+    heading = f"{len(runs)} runs, {args.episodes} episodes each from seed {args.seed_offset}"
+    print_over_runs(summary, heading)
 
 
 if __name__ == "__main__":

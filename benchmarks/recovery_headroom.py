@@ -28,7 +28,6 @@ which changes save failed episodes beside the rate at which they break won ones.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -36,8 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.high_level_variants import _manifests
-from benchmarks.saved_runs import load_saved_run
+from benchmarks.saved_runs import (
+    load_saved_run,
+    manifests_named,
+    over_runs,
+    print_over_runs,
+    replay_arguments,
+)
 from stages.train.high_level import ChainController, OptionLibrary
 
 CHANGES = ("retry", "back", "skip")
@@ -161,19 +165,13 @@ def headroom(manifest: Path, episodes: int, offset: int, control: int = 0) -> di
 
 
 def main() -> None:
-    from pipeline.compare import statistics
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("paths", nargs="+", help="sweep folders or finished child manifests")
-    parser.add_argument("--episodes", type=int, default=40)
-    parser.add_argument("--seed-offset", type=int, default=9000)
+    parser = replay_arguments(__doc__.splitlines()[0])
     parser.add_argument(
         "--control", type=int, default=10, help="won episodes to apply the changes to (0: none)"
     )
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     runs = []
-    for manifest in _manifests(args.paths):
+    for manifest in manifests_named(args.paths):
         row = headroom(manifest, args.episodes, args.seed_offset, args.control)
         runs.append(row)
         if not args.json:
@@ -185,21 +183,13 @@ def main() -> None:
                 f"{row['break_rate_per_change'] or 0:.2f} of won; {row['seconds']} s",
                 flush=True,
             )
-    summary = {
-        key: {**statistics(values), "per_run": values}
-        for key in ("chain_goal", "goal_with_one_change")
-        if (values := [r[key] for r in runs])
-    }
+    summary = over_runs({k: [r[k] for r in runs] for k in ("chain_goal", "goal_with_one_change")})
     if args.json:
         out = {"episodes": args.episodes, "seed_offset": args.seed_offset, "runs": runs}
         print(json.dumps({**out, "summary": summary}))
         return
-    print(f"\n{len(runs)} runs, {args.episodes} episodes each from seed {args.seed_offset}")
-    for name, row in summary.items():
-        print(
-            f"{name:22s} {row['mean']:.3f} [{row['ci_low']}, {row['ci_high']}]  "
-            + ", ".join(f"{v:.3f}" for v in row["per_run"])
-        )
+    heading = f"{len(runs)} runs, {args.episodes} episodes each from seed {args.seed_offset}"
+    print_over_runs(summary, heading, width=22)
 
 
 if __name__ == "__main__":
