@@ -257,3 +257,18 @@ def test_the_reference_physics_experiment_is_stepping_json_on_the_earlier_physic
     physics = {"physics_dt", "physics"}
     assert reference.env.model_dump(exclude=physics) == default.env.model_dump(exclude=physics)
     assert reference.env.physics != default.env.physics
+
+
+def test_the_full_flat_ppo_experiment_is_stepping_full_json_with_a_flat_learner() -> None:
+    """``stepping-full.json`` leaves its flat baseline to this experiment, which must train on
+    the same env, the same demonstrations and the same budget the options used there."""
+    folder = Path(__file__).parents[2] / "manifests"
+    flat = load_manifest(folder / "experiments" / "rl_vs_hrl_full_ppo.json").manifest
+    full = load_manifest(folder / "stepping-full.json").manifest
+    assert full.stages.train.baseline.enabled is False
+    assert flat.env == full.env and flat.runner == full.runner
+    assert flat.stages.record == full.stages.record
+    assert flat.stages.train.backend == "ppo"
+    assert flat.stages.train.evaluation.episodes == full.stages.train.evaluation.episodes
+    # the options' env steps on stepping-full.json, measured (README, experiment a)
+    assert flat.stages.train.total_timesteps >= 300_000
