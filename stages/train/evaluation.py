@@ -115,6 +115,12 @@ def run_episode(
     }
 
 
+def unreached_links(links: Sequence[dict[str, Any]]) -> int:
+    """Links that ended without reaching their termination, for any reason (the env's end
+    included): ``EpisodeOutcome.missed_links``."""
+    return sum(1 for link in links if not link["reached"])
+
+
 def missed_terminations(links: Sequence[dict[str, Any]]) -> int:
     """Links that ran into their step limit or stalled without reaching their termination,
     after which the controller chose what came next (a link the env ended, by a fall or at

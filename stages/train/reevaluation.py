@@ -21,6 +21,7 @@ import numpy as np
 from stages.base import StageContext, StageError
 from stages.evaluations import ControllerEvaluation, EpisodeOutcome, EpisodeSummary, Evaluation
 from stages.protocol import EvaluationProtocol
+from stages.train.evaluation import unreached_links
 from stages.types import TrainData
 
 
@@ -81,7 +82,7 @@ def _outcomes(episodes: list[dict[str, Any]]) -> list[EpisodeOutcome]:
             progress=e["progress"],
             crossed_obstacle=e["crossed_obstacle"],
             fell=e["fell"],
-            missed_links=sum(1 for link in e["links"] if not link["reached"]),
+            missed_links=unreached_links(e["links"]),
             missed_terminations=e.get("missed_terminations"),
             lateral_offset_max=e.get("lateral_offset_max"),
             end_x=e.get("end_x"),

@@ -283,7 +283,12 @@ def test_a_link_that_runs_out_of_steps_says_which_gate_it_missed_and_by_how_much
 
     from env.features import feature_groups
     from stages.reward.termination import Termination
-    from stages.train.evaluation import missed_terminations, run_episode, summarize
+    from stages.train.evaluation import (
+        missed_terminations,
+        run_episode,
+        summarize,
+        unreached_links,
+    )
 
     library, task_env, _, _ = cloned
     unreachable = copy.copy(library)  # the fixture's library stays as it is
@@ -309,6 +314,7 @@ def test_a_link_that_runs_out_of_steps_says_which_gate_it_missed_and_by_how_much
     fell = {**episode, "success": False, "reason": "fell", "missed_terminations": 0}
     fell["links"] = [*episode["links"][:1], {**episode["links"][1], "env_reason": "fell"}]
     assert missed_terminations(fell["links"]) == 0  # a fall ends a link; it is no miss
+    assert unreached_links(fell["links"]) == 1  # but the link did not reach its gates
     recovered = {**episode, "success": True}
     lost = {**episode, "success": False}
     summary = summarize([recovered, lost, lost, fell])
