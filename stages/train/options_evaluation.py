@@ -250,11 +250,7 @@ def run_tail_job(job: TailJob) -> TailResult:
         make_controller: Callable[[], Any] = partial(_chain_controller, cfg, hierarchy)
         result.evaluation = _evaluate(job, cfg, make_controller())
         result.wall["chain_eval"] = time.perf_counter() - t
-        if cfg.evaluation.video:
-            t = time.perf_counter()
-            seed = best_episode(result.evaluation["episodes"])["seed"]
-            result.video = _film(job, cfg, make_controller(), seed, "chain")
-            result.wall["video"] = time.perf_counter() - t
+        _film_best(job, cfg, make_controller, "chain", result)
         return result
 
     fit = fit_high_level(
@@ -280,12 +276,24 @@ def run_tail_job(job: TailJob) -> TailResult:
     make_controller = partial(_learned_controller, cfg, hierarchy, fit.model)
     result.evaluation = _evaluate(job, cfg, make_controller())
     result.wall["high_level"] = time.perf_counter() - t
-    if cfg.evaluation.video:
-        t = time.perf_counter()
-        seed = best_episode(result.evaluation["episodes"])["seed"]
-        result.video = _film(job, cfg, make_controller(), seed, "learned")
-        result.wall["video"] = time.perf_counter() - t
+    _film_best(job, cfg, make_controller, "learned", result)
     return result
+
+
+def _film_best(
+    job: TailJob,
+    cfg: OptionsTrainConfig,
+    make_controller: Callable[[], Any],
+    name: str,
+    result: TailResult,
+) -> None:
+    """``result``'s best evaluated episode filmed by a fresh controller, if the config films."""
+    if not cfg.evaluation.video:
+        return
+    t = time.perf_counter()
+    seed = best_episode(result.evaluation["episodes"])["seed"]
+    result.video = _film(job, cfg, make_controller(), seed, name)
+    result.wall["video"] = time.perf_counter() - t
 
 
 def run_candidate_job(job: CandidateJob) -> CandidateResult:

@@ -393,3 +393,18 @@ def test_the_same_episode_is_the_same_seed_path_and_end() -> None:
     retried = [links[0], dict(links[1], steps=20), {"option": "2", "steps": 10, "reached": True}]
     assert not same_episode(chain, dict(chain, links=retried))
     assert not same_episode(chain, dict(chain, end_y=0.2))
+
+
+def test_the_chain_and_the_learned_high_level_film_their_best_episodes(tmp_path: Path) -> None:
+    filmed = {**TINY, "evaluation": {"episodes": 2, "video": True, "max_steps": 20}}
+    config = OptionsTrainConfig.model_validate(filmed)
+    ctx = make_demo_context(tmp_path, config)
+    out = OptionsBackend(config).run(ctx)
+    folder = ctx.stage_dir / "options"
+    for controller in ("chain", "learned"):
+        film = ctx.abs(out.artifacts[f"best_episode_{controller}"])
+        assert film == folder / f"best_episode_{controller}.mp4"
+        assert film.stat().st_size > 1000, controller
+    assert ctx.abs(out.artifacts["best_episode"]).exists()
+    # the kept candidate's film is best_episode_learned.mp4, the dropped one's is deleted
+    assert not (folder / "best_episode_learned_cloned.mp4").exists()
