@@ -40,6 +40,7 @@ class Source(BaseModel):
     configuration: str
     seed: int | None = None
     loaded: Any = None  # LoadedManifest
+    origin: str = ""  # the path named on the command line it came from
 
 
 class Row(BaseModel):
@@ -106,8 +107,28 @@ def collect_sources(paths: list[Path]) -> tuple[list[Source], list[Problem]]:
                 problems.append(Problem(source=name, reason=str(exc).splitlines()[0]))
                 continue
             label = configuration if configuration is not None else _config_label(loaded)
-            sources.append(Source(name=name, configuration=label, seed=seed, loaded=loaded))
-    return sources, problems
+            sources.append(
+                Source(name=name, configuration=label, seed=seed, loaded=loaded, origin=str(path))
+            )
+    origins = [Path(p) for p in dict.fromkeys(s.origin for s in sources)]
+    return _told_apart(sources, origins), problems
+
+
+def _told_apart(sources: list[Source], origins: list[Path]) -> list[Source]:
+    """Sources whose configuration label comes from more than one sweep folder (every
+    sweep's unchanged arm is ``base``) get the folder's name before it, so that two sweeps'
+    seeds are two rows, never one row where a seed of one overwrites the other's."""
+    by_label: dict[str, set[str]] = {}
+    for source in sources:
+        by_label.setdefault(source.configuration, set()).add(source.origin)
+    names = [o.name for o in origins]
+    prefix = {str(o): o.name if names.count(o.name) == 1 else str(o) for o in origins}
+    return [
+        s.model_copy(update={"configuration": f"{prefix[s.origin]}: {s.configuration}"})
+        if len(by_label[s.configuration]) > 1 and Path(s.origin).is_dir()
+        else s
+        for s in sources
+    ]
 
 
 def _lookup(value: Any, path: str) -> Any:
@@ -238,6 +259,8 @@ def compare_sources(
                 if protocol is not None:
                     protocols.setdefault(metric, set()).add(protocol)
                 key = str(source.seed) if source.seed is not None else source.name
+                if key in values:  # two loose manifests of one name: both counted
+                    key = f"{key} ({source.origin})"
                 values[key] = value
             rows.append(
                 Row(

@@ -132,6 +132,25 @@ def test_a_sweep_runs_shared_stages_once_resumes_and_compares(
     assert shown.returncode == 0 and "not compared: unit-seed2" in shown.stdout
 
 
+def test_two_sweeps_base_arms_are_two_rows_not_one(tmp_path: Path) -> None:
+    """Every sweep's unchanged arm is ``base``: compared side by side, the same seeds of two
+    sweeps must not land in one row, where one sweep's seed would overwrite the other's."""
+    base = write_manifest_file(tmp_path)
+    for name, rate in (("old", 0.25), ("new", 0.75)):
+        out = tmp_path / name
+        spec = write_sweep(out, plan_sweep(base, out, [0, 1], "train", []))
+        for child in spec.children:
+            raw = json.loads((out / child.manifest).read_text())
+            raw["results"] = {"train": {"status": "ok", "metrics": {"rate": rate}}}
+            (out / child.manifest).write_text(json.dumps(raw))
+    table = compare_sources([tmp_path / "new", tmp_path / "old"], ["train:rate"])
+    rows = {r.configuration: r for r in table.rows}
+    assert set(rows) == {"new: base", "old: base"}
+    assert rows["new: base"].values == {"0": 0.75, "1": 0.75} and rows["old: base"].mean == 0.25
+    alone = compare_sources([tmp_path / "old"], ["train:rate"])
+    assert [r.configuration for r in alone.rows] == ["base"]  # one sweep: its own labels
+
+
 def test_statistics_over_seeds() -> None:
     stats = statistics([0.2, 0.4, 0.6, 0.8, 1.0])
     assert stats["mean"] == pytest.approx(0.6) and stats["iqm"] == pytest.approx(0.6)
