@@ -116,16 +116,23 @@ def collect_sources(paths: list[Path]) -> tuple[list[Source], list[Problem]]:
 
 def _told_apart(sources: list[Source], origins: list[Path]) -> list[Source]:
     """Sources whose configuration label comes from more than one sweep folder (every
-    sweep's unchanged arm is ``base``) get the folder's name before it, so that two sweeps'
-    seeds are two rows, never one row where a seed of one overwrites the other's."""
-    by_label: dict[str, set[str]] = {}
+    sweep's unchanged arm is ``base``) and whose configs differ get the folder's name
+    before it, so that two sweeps of different manifests are two rows. Folders holding the
+    same configuration (one sweep's seeds 0-2, another's 3-4) stay one row."""
+    by_label: dict[str, list[Source]] = {}
     for source in sources:
-        by_label.setdefault(source.configuration, set()).add(source.origin)
+        by_label.setdefault(source.configuration, []).append(source)
     names = [o.name for o in origins]
     prefix = {str(o): o.name if names.count(o.name) == 1 else str(o) for o in origins}
+    differing = {
+        label
+        for label, members in by_label.items()
+        if len({m.origin for m in members}) > 1
+        and len({_config_label(m.loaded) for m in members}) > 1
+    }
     return [
         s.model_copy(update={"configuration": f"{prefix[s.origin]}: {s.configuration}"})
-        if len(by_label[s.configuration]) > 1 and Path(s.origin).is_dir()
+        if s.configuration in differing
         else s
         for s in sources
     ]
@@ -259,8 +266,11 @@ def compare_sources(
                 if protocol is not None:
                     protocols.setdefault(metric, set()).add(protocol)
                 key = str(source.seed) if source.seed is not None else source.name
-                if key in values:  # two loose manifests of one name: both counted
-                    key = f"{key} ({source.origin})"
+                if key in values:  # the same seed of one configuration twice: not a new seed
+                    reason = f"seed {key} of {configuration} is counted from another folder"
+                    if Problem(source=source.name, reason=reason) not in problems:
+                        problems.append(Problem(source=source.name, reason=reason))
+                    continue
                 values[key] = value
             rows.append(
                 Row(

@@ -132,23 +132,39 @@ def test_a_sweep_runs_shared_stages_once_resumes_and_compares(
     assert shown.returncode == 0 and "not compared: unit-seed2" in shown.stdout
 
 
-def test_two_sweeps_base_arms_are_two_rows_not_one(tmp_path: Path) -> None:
-    """Every sweep's unchanged arm is ``base``: compared side by side, the same seeds of two
-    sweeps must not land in one row, where one sweep's seed would overwrite the other's."""
+def _finished_sweep(base: Path, out: Path, seeds: list[int], rate: float) -> None:
+    spec = write_sweep(out, plan_sweep(base, out, seeds, "train", []))
+    for child in spec.children:
+        raw = json.loads((out / child.manifest).read_text())
+        raw["results"] = {"train": {"status": "ok", "metrics": {"rate": rate}}}
+        (out / child.manifest).write_text(json.dumps(raw))
+
+
+def test_two_sweeps_base_arms_are_two_rows_unless_they_are_one_configuration(
+    tmp_path: Path,
+) -> None:
+    """Every sweep's unchanged arm is ``base``: two sweeps of different manifests must not
+    land in one row, where one sweep's seed would overwrite the other's; two folders of
+    one manifest's seeds (0-1 and 2) are one configuration."""
     base = write_manifest_file(tmp_path)
-    for name, rate in (("old", 0.25), ("new", 0.75)):
-        out = tmp_path / name
-        spec = write_sweep(out, plan_sweep(base, out, [0, 1], "train", []))
-        for child in spec.children:
-            raw = json.loads((out / child.manifest).read_text())
-            raw["results"] = {"train": {"status": "ok", "metrics": {"rate": rate}}}
-            (out / child.manifest).write_text(json.dumps(raw))
+    other = write_manifest_file(tmp_path, manifest_dict(name="unit"), "other.json")
+    raw = json.loads(other.read_text())
+    raw["stages"]["train"]["steps"] = 99  # another configuration of the same name
+    other.write_text(json.dumps(raw))
+    _finished_sweep(other, tmp_path / "old", [0, 1], 0.25)
+    _finished_sweep(base, tmp_path / "new", [0, 1], 0.75)
     table = compare_sources([tmp_path / "new", tmp_path / "old"], ["train:rate"])
     rows = {r.configuration: r for r in table.rows}
     assert set(rows) == {"new: base", "old: base"}
     assert rows["new: base"].values == {"0": 0.75, "1": 0.75} and rows["old: base"].mean == 0.25
     alone = compare_sources([tmp_path / "old"], ["train:rate"])
     assert [r.configuration for r in alone.rows] == ["base"]  # one sweep: its own labels
+
+    _finished_sweep(base, tmp_path / "more", [1, 2], 0.5)
+    (row,) = compare_sources([tmp_path / "new", tmp_path / "more"], ["train:rate"]).rows
+    assert row.configuration == "base" and row.values == {"0": 0.75, "1": 0.75, "2": 0.5}
+    problems = compare_sources([tmp_path / "new", tmp_path / "more"], ["train:rate"]).problems
+    assert [p.reason for p in problems] == ["seed 1 of base is counted from another folder"]
 
 
 def test_statistics_over_seeds() -> None:
