@@ -267,8 +267,8 @@ def test_the_full_flat_ppo_experiment_is_stepping_full_json_with_a_flat_learner(
     full = load_manifest(folder / "stepping-full.json").manifest
     assert full.stages.train.baseline.enabled is False
     assert flat.env == full.env and flat.runner == full.runner
-    assert flat.stages.record == full.stages.record
+    assert flat.stages.record == full.stages.record and flat.stages.reward == full.stages.reward
     assert flat.stages.train.backend == "ppo"
     assert flat.stages.train.evaluation.episodes == full.stages.train.evaluation.episodes
-    # the options' env steps on stepping-full.json, measured (README, experiment a)
-    assert flat.stages.train.total_timesteps >= 300_000
+    # at least the options' env steps on stepping-full.json, measured (README, experiment a)
+    assert flat.stages.train.total_timesteps >= 525_406
