@@ -103,16 +103,19 @@ def headroom(manifest: Path, episodes: int, offset: int, control: int = 0) -> di
     failed = [e for e in chain if not e["success"]]
     tried = {change: 0 for change in CHANGES}
     rescued_by = {change: 0 for change in CHANGES}
+    saves_by = {change: 0 for change in CHANGES}  # changes that saved a failed episode
     rescued, details = 0, []
     for episode in failed:
-        saves = []
+        saves, kinds = [], set()
         for at, change, choice in change_points(episode, len(library)):
             tried[change] += 1
             (again,) = run(OneChangeChain(library, hold, at, choice, **retry), [episode["seed"]])
             if again["success"]:
                 saves.append(f"{change} {library.entries[choice].node_id} after link {at}")
-        for change in CHANGES:
-            rescued_by[change] += any(s.startswith(change + " ") for s in saves)
+                saves_by[change] += 1
+                kinds.add(change)
+        for change in kinds:
+            rescued_by[change] += 1
         rescued += bool(saves)
         details.append(
             {
@@ -129,10 +132,7 @@ def headroom(manifest: Path, episodes: int, offset: int, control: int = 0) -> di
             control_tried[change] += 1
             (again,) = run(OneChangeChain(library, hold, at, choice, **retry), [episode["seed"]])
             broken_by[change] += not again["success"]
-    saves = sum(len(d["saved_by"]) for d in details)
-    saves_by = {
-        c: sum(s.startswith(c + " ") for d in details for s in d["saved_by"]) for c in CHANGES
-    }
+    saves = sum(saves_by.values())
     broken, changed = sum(broken_by.values()), sum(control_tried.values())
     n = len(chain)
     return {
