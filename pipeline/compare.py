@@ -110,11 +110,10 @@ def collect_sources(paths: list[Path]) -> tuple[list[Source], list[Problem]]:
             sources.append(
                 Source(name=name, configuration=label, seed=seed, loaded=loaded, origin=str(path))
             )
-    origins = [Path(p) for p in dict.fromkeys(s.origin for s in sources)]
-    return _told_apart(sources, origins), problems
+    return _told_apart(sources), problems
 
 
-def _told_apart(sources: list[Source], origins: list[Path]) -> list[Source]:
+def _told_apart(sources: list[Source]) -> list[Source]:
     """Sources whose configuration label comes from more than one sweep folder (every
     sweep's unchanged arm is ``base``) and whose configs differ get the folder's name
     before it, so that two sweeps of different manifests are two rows. Folders holding the
@@ -122,6 +121,7 @@ def _told_apart(sources: list[Source], origins: list[Path]) -> list[Source]:
     by_label: dict[str, list[Source]] = {}
     for source in sources:
         by_label.setdefault(source.configuration, []).append(source)
+    origins = [Path(p) for p in dict.fromkeys(s.origin for s in sources)]
     names = [o.name for o in origins]
     prefix = {str(o): o.name if names.count(o.name) == 1 else str(o) for o in origins}
     differing = {
