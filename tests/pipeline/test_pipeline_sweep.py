@@ -145,12 +145,11 @@ def test_two_sweeps_base_arms_are_two_rows_unless_they_are_one_configuration(
 ) -> None:
     """Every sweep's unchanged arm is ``base``: two sweeps of different manifests must not
     land in one row, where one sweep's seed would overwrite the other's; two folders of
-    one manifest's seeds (0-1 and 2) are one configuration."""
+    one manifest's seeds (0-1 and 1-2) are one configuration, seed 1 counted once."""
     base = write_manifest_file(tmp_path)
-    other = write_manifest_file(tmp_path, manifest_dict(name="unit"), "other.json")
-    raw = json.loads(other.read_text())
+    raw = manifest_dict()
     raw["stages"]["train"]["steps"] = 99  # another configuration of the same name
-    other.write_text(json.dumps(raw))
+    other = write_manifest_file(tmp_path, raw, "other.json")
     _finished_sweep(other, tmp_path / "old", [0, 1], 0.25)
     _finished_sweep(base, tmp_path / "new", [0, 1], 0.75)
     table = compare_sources([tmp_path / "new", tmp_path / "old"], ["train:rate"])
