@@ -102,15 +102,17 @@ def _plots(run: OptionsRun, results: ControllerResults) -> dict[str, str]:
             )
         ),
     }
-    controllers = (  # curve artifact, policy artifact, curve, policy, legend, title
+    # curve artifact, policy artifact, curve, policy, legend, title, what its steps count
+    controllers = (
         ("high_level_curve", "high_level", results.high_level_curve, results.high_level_policy,
-         "high level", "learned high level: task return per episode"),
+         "high level", "learned high level: task return per episode",
+         "high-level decisions (one option run each)"),
         ("ppo_curve", "ppo_policy", results.ppo_curve, results.ppo_policy,
-         "flat PPO", "flat PPO: task return per episode"),
+         "flat PPO", "flat PPO: task return per episode", "env steps"),
     )  # fmt: skip
-    for curve_key, policy_key, curve, policy, legend, title in controllers:
+    for curve_key, policy_key, curve, policy, legend, title, x_label in controllers:
         if curve:
-            png = plot_curves({legend: curve}, out_dir / f"{curve_key}.png", title)
+            png = plot_curves({legend: curve}, out_dir / f"{curve_key}.png", title, x_label=x_label)
             assert policy is not None
             artifacts[curve_key], artifacts[policy_key] = ctx.rel(png), ctx.rel(policy)
     for p in plans:

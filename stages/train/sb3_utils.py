@@ -287,9 +287,14 @@ def discounted_returns(rewards: Sequence[float], gamma: float) -> np.ndarray:
 
 
 def plot_curves(
-    curves: dict[str, list[dict[str, float]]], path: Path, title: str, key: str = "return"
+    curves: dict[str, list[dict[str, float]]],
+    path: Path,
+    title: str,
+    key: str = "return",
+    x_label: str = "env steps",
 ) -> Path:
-    """One line per named curve (``key`` against env steps, smoothed), saved as a PNG."""
+    """One line per named curve (``key`` against the rows' ``steps``, smoothed), saved as a
+    PNG; ``x_label`` says what a step is (a semi-MDP's step is a whole option)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -304,7 +309,7 @@ def plot_curves(
         window = max(1, len(values) // 10)
         smooth = np.convolve(values, np.ones(window) / window, mode="valid")
         ax.plot(steps[window - 1 :], smooth, label=name)
-    ax.set_xlabel("env steps")
+    ax.set_xlabel(x_label)
     ax.set_ylabel(key)
     ax.set_title(title)
     if len(curves) <= 12:
