@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib.axes
 import pytest
@@ -16,7 +17,7 @@ def drawn_labels(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     labels: list[str] = []
     original = matplotlib.axes.Axes.set_xlabel
 
-    def record(self: matplotlib.axes.Axes, label: str, *args: object, **kwargs: object) -> object:
+    def record(self: matplotlib.axes.Axes, label: str, *args: Any, **kwargs: Any) -> Any:
         labels.append(label)
         return original(self, label, *args, **kwargs)
 
