@@ -16,6 +16,10 @@ Conditions, fixed before any score was seen:
   manifest's own demonstrations (the record stage's seed is the manifest seed).
 - ``heldout``: the same with box heights 0.7 and 1.0 m (cycled) and the timing noise doubled
   to 0.2: heights and timing the segment defaults were not developed on.
+- ``unseen``: box heights 0.6 and 0.9 m (cycled), timing noise 0.15. Fixed on 2026-12-25
+  before any score of it was seen, after ``heldout`` had been looked at while the level-3
+  gates and discovery's 5-step shortest segment were chosen; run it on record seeds never
+  used before (``--seeds 10 11 12 13 14``).
 
 Usage: ``python -m benchmarks.segment_discovery [--seeds 0 1 2 3 4] [--demos 10]
 [--conditions default heldout] [--json] [--keep DIR]``. About a minute and a half per
@@ -50,6 +54,8 @@ from stages.types import RecordData, SegmentData
 MANIFEST = Path(__file__).resolve().parent.parent / "manifests" / "stepping.json"
 PRESETS = ("discovery", "count_given", "pelt_one_shot")
 HELDOUT = {"obstacle_heights": [0.7, 1.0], "timing_noise": 0.2}
+UNSEEN = {"obstacle_heights": [0.6, 0.9], "timing_noise": 0.15}
+CONDITIONS = {"default": {}, "heldout": HELDOUT, "unseen": UNSEEN}
 
 
 def manifest_settings() -> tuple[dict[str, Any], EnvConfig]:
@@ -60,8 +66,7 @@ def manifest_settings() -> tuple[dict[str, Any], EnvConfig]:
 def record(folder: Path, condition: str, seed: int, demos: int) -> RecordData:
     settings, env = manifest_settings()
     settings = {**settings, "demos": demos, "video": {"enabled": False, "sheet_frames": 0}}
-    if condition == "heldout":
-        settings.update(HELDOUT)
+    settings.update(CONDITIONS[condition])
     config = ScriptedRecordConfig.model_validate(settings)
     out = ScriptedRecordBackend(config).run(
         offline_context("record", folder, config, env, seed=seed)
@@ -180,7 +185,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--demos", type=int, default=10)
-    parser.add_argument("--conditions", nargs="+", default=["default", "heldout"])
+    parser.add_argument(
+        "--conditions", nargs="+", choices=list(CONDITIONS), default=["default", "heldout"]
+    )
     parser.add_argument("--bootstrap-seed", type=int, default=0)
     parser.add_argument(
         "--keep",
@@ -217,7 +224,7 @@ def main() -> None:
     result = {
         "margin_steps": 5,
         "seeds": args.seeds,
-        "heldout": HELDOUT,
+        "conditions": {name: CONDITIONS[name] for name in args.conditions},
         "records": records,
         "runs": runs,
         "summary": rows,

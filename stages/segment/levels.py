@@ -115,15 +115,23 @@ class ChannelGroup(BaseModel):
         "the obstacle').",
     )
 
+    only_while: list[ChannelGroup] = Field(
+        default_factory=list,
+        description="Indicator groups (each with active_above) outside of which this group is "
+        "silent: its channels are 0 wherever none of them is active (e.g. 'the drive's speed "
+        "profile, only while travelling on free ground').",
+    )
+
     @field_validator("features")
     @classmethod
     def _known_selectors(cls, selectors: list[str]) -> list[str]:
         return [check_selector(s) for s in selectors]
 
     @model_validator(mode="after")
-    def _unless_are_indicators(self) -> ChannelGroup:
-        if any(group.active_above is None for group in self.unless):
-            raise ValueError("every group in 'unless' needs active_above (it is an indicator)")
+    def _gates_are_indicators(self) -> ChannelGroup:
+        for name in ("unless", "only_while"):
+            if any(group.active_above is None for group in getattr(self, name)):
+                raise ValueError(f"every group in {name!r} needs active_above (it is an indicator)")
         return self
 
 

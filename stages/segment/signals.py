@@ -202,16 +202,22 @@ def combined_channels(
     return combine_columns(signal, kept_columns, group.combine), kept_columns
 
 
+def any_active(frame: pd.DataFrame, indicators: list[ChannelGroup], dt: float) -> np.ndarray:
+    """Per step: is any of these indicator groups active?"""
+    active = [combined_channels(frame, g, dt)[0] for g in indicators]
+    return np.hstack([np.zeros((len(frame), 1)), *active]).max(axis=1) > 0
+
+
 def group_signal(
     frame: pd.DataFrame, group: ChannelGroup, dt: float
 ) -> tuple[np.ndarray, list[str]]:
     """One channel group: :func:`combined_channels`, silenced where an ``unless`` group is
-    active, smoothed, centred, weighted."""
+    active and where no ``only_while`` group is, smoothed, centred, weighted."""
     signal, kept_columns = combined_channels(frame, group, dt)
     if group.unless:
-        active = [combined_channels(frame, g, dt)[0] for g in group.unless]
-        silenced = np.hstack([np.zeros((len(frame), 1)), *active]).max(axis=1) > 0
-        signal = signal * ~silenced[:, None]
+        signal = signal * ~any_active(frame, group.unless, dt)[:, None]
+    if group.only_while:
+        signal = signal * any_active(frame, group.only_while, dt)[:, None]
     signal = centred_moving_average(signal, group.smooth)
     if group.scale != "none" and len(signal):
         signal = signal - signal.mean(axis=0)

@@ -125,3 +125,26 @@ def test_between_axles_unless_and_any_of() -> None:
     ]
     with pytest.raises(ValidationError, match="needs active_above"):
         ChannelGroup(features=["base_vx"], unless=[ChannelGroup(features=["a_boom"])])
+
+
+def test_only_while_keeps_a_group_where_one_of_its_gates_is_active() -> None:
+    frame = with_derived_columns(
+        pd.DataFrame(
+            {
+                "obstacle_dx_front": [2.0, 1.0, -0.5, -1.0, -2.0, -3.0],
+                "obstacle_dx_rear": [5.0, 4.0, 2.5, 1.0, -0.5, -1.0],
+                "a_wheels_front": [0.2, 0.4, 0.4, 0.4, 0.3, 0.0],
+                "a_boom": [0.0, 0.0, 0.0, 0.0, 0.5, 0.0],
+            }
+        )
+    )
+    indicator = {"scale": "none", "active_above": 0.1, "combine": "max"}
+    between = ChannelGroup(features=["obstacle_between_axles"], **indicator)
+    arm = ChannelGroup(features=["a_boom"], transform="abs", **indicator)
+    wheels = {"features": ["a_wheels_front"], "scale": "none"}
+    gated = LevelFeatures(**wheels, only_while=[between, arm])
+    assert level_signal(frame, gated, 0.2)[0][:, 0].tolist() == [0.0, 0.0, 0.4, 0.4, 0.3, 0.0]
+    both = LevelFeatures(**wheels, only_while=[between], unless=[arm])
+    assert level_signal(frame, both, 0.2)[0][:, 0].tolist() == [0.0, 0.0, 0.4, 0.4, 0.0, 0.0]
+    with pytest.raises(ValidationError, match="'only_while' needs active_above"):
+        ChannelGroup(features=["base_vx"], only_while=[ChannelGroup(features=["a_boom"])])
