@@ -3,8 +3,9 @@
 For each condition and record seed it records the demonstrations once (the record stage's
 scripted backend, no video) and segments them with each preset of the segment stage's
 ruptures backend: ``discovery`` (the default: no counts, consensus across demos),
-``count_given`` (the earlier default: two change points per parent at levels 1-2) and
-``pelt_one_shot`` (the source report's flat PELT). Scores are the stage's own: per-layer F1
+``count_given`` (the earlier default: two change points per parent at levels 1-2),
+``pelt_one_shot`` (the source report's flat PELT) and ``discovery_gated`` (level 3 gated by
+where the machine is, 5-step shortest segment). Scores are the stage's own: per-layer F1
 against the expert's phase tree with the stage's margin (5 steps), averaged over a seed's
 demos; then the mean over seeds and a 95 % bootstrap interval (scipy.stats.bootstrap,
 percentile method, 10,000 resamples of the seeds).
@@ -52,7 +53,7 @@ from stages.segment.config import RupturesSegmentConfig
 from stages.types import RecordData, SegmentData
 
 MANIFEST = Path(__file__).resolve().parent.parent / "manifests" / "stepping.json"
-PRESETS = ("discovery", "count_given", "pelt_one_shot")
+PRESETS = ("discovery", "count_given", "pelt_one_shot", "discovery_gated")
 HELDOUT = {"obstacle_heights": [0.7, 1.0], "timing_noise": 0.2}
 UNSEEN = {"obstacle_heights": [0.6, 0.9], "timing_noise": 0.15}
 CONDITIONS = {"default": {}, "heldout": HELDOUT, "unseen": UNSEEN}

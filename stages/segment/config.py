@@ -190,7 +190,8 @@ class RupturesSegmentConfig(SegmentCommon):
         description="A named configuration that fills what is left out (stages.segment."
         "presets): 'discovery' (each level's criterion chooses its count, demos vote), "
         "'count_given' (the earlier default: two change points per parent at levels 1-2, "
-        "per demo), 'pelt_one_shot' (the source report's flat PELT).",
+        "per demo), 'pelt_one_shot' (the source report's flat PELT), 'discovery_gated' "
+        "(discovery with level 3 gated by where the machine is: higher F1, untrainable trees).",
     )
     algorithm: RupturesAlgorithm = "kernelcpd"
     cost: RupturesCost = Field(

@@ -8,6 +8,10 @@
   level 3 a penalty tuned on the scripted expert; each demo segmented on its own.
 - ``pelt_one_shot``: the source report's method as the tree: PELT once over every log
   column (l2 cost, the penalty tuned for its best layer-3 F1), a flat tree.
+- ``discovery_gated``: ``discovery`` with level 3's channels gated by where the machine is
+  and a 5-step shortest segment: above every F1 floor of the discovery issue, but it loses
+  four true boundaries in every demo, and the options trained on its trees do not reach
+  the goal (README, "Segmentation"). Kept for the next attempt at layer 2's missed boundary.
 
 A preset fills the settings the manifest leaves out (``levels``, ``depth``, ``algorithm``,
 ``consensus``); whatever the manifest gives wins. The channel groups below are shared by the
@@ -20,7 +24,7 @@ from typing import Any, Literal
 
 from stages.segment.levels import BocpdLevel, ChannelGroup, RupturesLevel
 
-Preset = Literal["discovery", "count_given", "pelt_one_shot"]
+Preset = Literal["discovery", "count_given", "pelt_one_shot", "discovery_gated"]
 
 ARM = ["part:boom", "part:dipper", "part:telescope", "part:shovel"]
 ARM_COMMANDS = ["part_a:boom", "part_a:dipper", "part_a:telescope", "part_a:shovel"]
@@ -96,6 +100,21 @@ FRONT_PASSED = ChannelGroup(
 )
 
 
+# discovery_gated, level 3: what a phase is depends on where the machine is. On free ground
+# (travelling) it is a speed regime of the drive; while engaged with the obstacle, a motion
+# of one part after another; elsewhere (rising to the high stance before the approach,
+# turning back and lowering it after the pass) the stance and cabin moves are preparation,
+# one phase with their settling. Ungated, the speed profile of the roll under the belly
+# (2.2.1) and the part-by-part moves of the stance changes (1.1, 3.1) made 5 of
+# discovery's 10 extra layer-3 splits per demo (benchmarks/segment_discovery.py,
+# development record seeds 0-2).
+ENGAGED_PARTS = ChannelGroup(features=COMMANDS, only_while=ENGAGED)
+SPEED_PROFILE_ON_FREE_GROUND = WHEEL_COMMAND_RATE.model_copy(update={"only_while": [TRAVELLING]})
+#: discovery_gated's shortest segment: 5 control steps (1 s at the default 0.2 s). The arm
+#: starts a few steps after the chassis has stopped; with 3, that gap was a phase of its own.
+GATED_MIN_SIZE = 5
+
+
 def _channels(group: ChannelGroup) -> dict[str, Any]:
     return group.model_dump(exclude_defaults=True)
 
@@ -109,6 +128,16 @@ def discovery_levels() -> list[RupturesLevel]:
         RupturesLevel(**_channels(TRAVELLING), more_channels=[FRONT_PASSED], criterion="bic"),
         RupturesLevel(features=COMMANDS, more_channels=[WHEEL_COMMAND_RATE], criterion="elbow"),
     ]
+
+
+def gated_discovery_levels() -> list[RupturesLevel]:
+    """discovery's levels 1 and 2; level 3's part moves only while engaged with the obstacle,
+    its speed profile only while travelling on free ground."""
+    first, second, _ = discovery_levels()
+    third = RupturesLevel(
+        **_channels(ENGAGED_PARTS), more_channels=[SPEED_PROFILE_ON_FREE_GROUND], criterion="elbow"
+    )
+    return [first, second, third]
 
 
 def count_given_levels() -> list[RupturesLevel]:
@@ -150,5 +179,10 @@ def preset_settings(name: str) -> dict[str, Any]:
             "algorithm": "pelt",
             "levels": [{"features": ["*"], "cost": "l2", "penalty": 200.0}],
             "consensus": no_consensus,
+        }
+    if name == "discovery_gated":
+        return {
+            "levels": [lv.model_dump(exclude_defaults=True) for lv in gated_discovery_levels()],
+            "min_size": GATED_MIN_SIZE,
         }
     return {}

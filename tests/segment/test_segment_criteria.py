@@ -91,7 +91,11 @@ def test_presets_fill_what_the_manifest_leaves_out() -> None:
     )
     assert mine.consensus.enabled and mine.consensus.min_share == 0.5
     assert RupturesSegmentConfig.model_validate(given.model_dump()) == given
-    with pytest.raises(ValidationError, match="'discovery', 'count_given' or 'pelt_one_shot'"):
+    gated = RupturesSegmentConfig(preset="discovery_gated")
+    assert gated.min_size == 5 and gated.consensus.enabled
+    assert gated.levels[:2] == RupturesSegmentConfig().levels[:2]
+    assert [len(g.only_while) for g in (gated.levels[2], *gated.levels[2].more_channels)] == [3, 1]
+    with pytest.raises(ValidationError, match="'pelt_one_shot' or 'discovery_gated'"):
         RupturesSegmentConfig.model_validate({"preset": "best"})
 
 

@@ -50,6 +50,34 @@ def test_discovery_finds_the_phases_without_counts(expert_record) -> None:
 
 
 @pytest.mark.slow
+def test_gated_discovery_keeps_the_preparations_whole_but_merges_the_rear_pass(
+    expert_record,
+) -> None:
+    folder, record = expert_record
+    gated, _ = run_preset(folder, record, "discovery_gated")
+    plain, _ = run_preset(folder, record, "discovery")
+    truth = record.demos[0].ground_truth
+    assert truth is not None
+    spans = {node.id: (node.start, node.end) for node in truth.walk()}
+
+    def inside(tree, node_id: str) -> list[int]:  # layer-3 points strictly inside a true phase
+        start, end = spans[node_id]
+        return [p for p in layer_change_points(tree, 3) if start + 5 < p < end - 5]
+
+    def found(tree, node_id: str) -> bool:
+        return any(abs(p - spans[node_id][0]) <= 5 for p in layer_change_points(tree, 3))
+
+    g, d = gated.demos["demo_000"].tree, plain.demos["demo_000"].tree
+    # the stance changes before and after the pass and the roll under the belly stay whole
+    for node_id in ("1.1", "3.1", "2.2.1"):
+        assert inside(d, node_id) and not inside(g, node_id), (node_id, inside(d, node_id))
+    # what it costs: the cabin turn and the rear wheels' set-down are not found (layer 2
+    # misses the start of 2.3, and the elbow of the merged parent keeps two points)
+    assert all(found(d, n) for n in ("2.2.2", "2.3.4")), layer_change_points(d, 3)
+    assert not any(found(g, n) for n in ("2.2.2", "2.3.4")), layer_change_points(g, 3)
+
+
+@pytest.mark.slow
 def test_count_given_preset_keeps_the_earlier_default(expert_record) -> None:
     folder, record = expert_record
     data, metrics = run_preset(folder, record, "count_given")
