@@ -114,10 +114,20 @@ def noise_variances(signal: np.ndarray) -> np.ndarray:
     return np.where(sigma > FLAT_EPS, sigma**2, (np.ptp(signal, axis=0) / 2.0) ** 2)
 
 
-def bic_penalty(signal: np.ndarray) -> float:
-    """The Schwarz penalty of one change point on the l2 cost of ``signal`` (steps x d)."""
+def bic_penalty(signal: np.ndarray, noise_from: str = "every_channel") -> float:
+    """The Schwarz penalty of one change point on the l2 cost of ``signal`` (steps x d).
+
+    ``noise_from="measured_channels"`` averages the noise variance over the channels whose
+    noise can be measured only (every channel when none can): a channel silenced for most
+    of a segment (``only_while``) then does not charge its whole burst as noise.
+    """
     n, d = signal.shape
-    return float((d + 1) * np.log(n) * noise_variances(signal).mean())
+    variances = noise_variances(signal)
+    if noise_from == "measured_channels" and len(signal) >= 2:
+        measured = np.median(np.abs(np.diff(signal, axis=0)), axis=0) > FLAT_EPS
+        if measured.any():
+            variances = variances[measured]
+    return float((d + 1) * np.log(n) * variances.mean())
 
 
 def knee(costs: list[float]) -> int:
@@ -133,12 +143,17 @@ def knee(costs: list[float]) -> int:
 
 
 def criterion_breakpoints(
-    signal: np.ndarray, criterion: str, min_size: int, jump: int
+    signal: np.ndarray,
+    criterion: str,
+    min_size: int,
+    jump: int,
+    noise_from: str = "every_channel",
 ) -> list[int]:
     """Change points whose number the data chooses (exact l2 segmentation, linear kernel)."""
     n = len(signal)
     model = rpt.KernelCPD(kernel="linear", min_size=min_size, jump=jump).fit(signal)
-    bkps = clean_breakpoints(model.predict(pen=bic_penalty(signal)), n, min_size)
+    penalty = bic_penalty(signal, noise_from)
+    bkps = clean_breakpoints(model.predict(pen=penalty), n, min_size)
     if criterion == "bic" or len(bkps) <= 1:
         return bkps
     costs = [model.cost.sum_of_costs([n])]
@@ -158,13 +173,14 @@ def ruptures_breakpoints(
     n_bkps: int | None,
     window_width: int = 20,
     criterion: str | None = None,
+    noise_from: str = "every_channel",
 ) -> list[int]:
     """Inner change points from one ruptures algorithm; [] when nothing can be split."""
     n = len(signal)
     if n < 2 * min_size or n_bkps == 0 or is_flat(signal):
         return []
     if criterion is not None:
-        return criterion_breakpoints(signal, criterion, min_size, jump)
+        return criterion_breakpoints(signal, criterion, min_size, jump, noise_from)
     if n_bkps is not None:
         n_bkps = min(n_bkps, max_feasible_bkps(n, min_size))
     if algorithm == "kernelcpd":
@@ -202,6 +218,7 @@ def ruptures_detector(config: RupturesSegmentConfig, level: RupturesLevel) -> De
             n_bkps=level.n_bkps,
             window_width=config.window_width,
             criterion=level.criterion,
+            noise_from=level.noise_from,
         )
 
     return detect

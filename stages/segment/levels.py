@@ -176,6 +176,13 @@ class RupturesLevel(LevelFeatures):
         "'elbow' (the knee of the optimal cost against the number of change points, from "
         "none up to the BIC's count). Needs algorithm kernelcpd with cost l2 or linear.",
     )
+    noise_from: Literal["every_channel", "measured_channels"] = Field(
+        "every_channel",
+        description="With criterion: whose noise variance the penalty is scaled by: every "
+        "channel (one without measurable noise, an indicator or a held command, counts with "
+        "(range / 2)^2) or only the channels whose noise can be measured (a channel silenced "
+        "for most of a segment by only_while then does not set the penalty by its bursts).",
+    )
     penalty: float | None = Field(
         None, gt=0, description="ruptures' pen (cost units of the scaled signal)."
     )

@@ -135,7 +135,12 @@ def gated_discovery_levels() -> list[RupturesLevel]:
     its speed profile only while travelling on free ground."""
     first, second, _ = discovery_levels()
     third = RupturesLevel(
-        **_channels(ENGAGED_PARTS), more_channels=[SPEED_PROFILE_ON_FREE_GROUND], criterion="elbow"
+        **_channels(ENGAGED_PARTS),
+        more_channels=[SPEED_PROFILE_ON_FREE_GROUND],
+        criterion="elbow",
+        # the gated speed profile is zero through most of a pass: measured over every
+        # channel, its bursts set the penalty, and the elbow kept 2 of the pass's 8 points
+        noise_from="measured_channels",
     )
     return [first, second, third]
 

@@ -152,3 +152,20 @@ def test_only_while_keeps_a_group_where_one_of_its_gates_is_active() -> None:
     assert level_signal(frame, both, 0.2)[0][:, 0].tolist() == [0.0, 0.0, 0.4, 0.4, 0.0, 0.0]
     with pytest.raises(ValidationError, match="'only_while' needs active_above"):
         ChannelGroup(features=["base_vx"], only_while=[ChannelGroup(features=["a_boom"])])
+
+
+def test_a_silenced_channel_does_not_set_the_penalty_when_noise_comes_from_measured_channels() -> (
+    None
+):
+    rng = np.random.default_rng(0)
+    noisy = rng.normal(0.0, 0.1, 200)
+    burst = np.zeros(200)
+    burst[90:110] = 8.0  # zero but for a burst: no measurable noise, range 8
+    signal = np.column_stack([noisy, burst])
+    n, d = signal.shape
+    every = bic_penalty(signal)
+    measured = bic_penalty(signal, "measured_channels")
+    assert every == pytest.approx((d + 1) * np.log(n) * np.mean([noise_variances(signal)[0], 16.0]))
+    assert measured == pytest.approx((d + 1) * np.log(n) * noise_variances(signal)[0])
+    # with no measurable channel at all, every channel counts again
+    assert bic_penalty(burst[:, None], "measured_channels") == bic_penalty(burst[:, None])

@@ -50,12 +50,12 @@ def test_discovery_finds_the_phases_without_counts(expert_record) -> None:
 
 
 @pytest.mark.slow
-def test_gated_discovery_keeps_the_preparations_whole_but_merges_the_rear_pass(
+def test_gated_discovery_keeps_the_preparations_whole_and_finds_the_pass_moves(
     expert_record,
 ) -> None:
     folder, record = expert_record
-    gated, _ = run_preset(folder, record, "discovery_gated")
-    plain, _ = run_preset(folder, record, "discovery")
+    gated, metrics = run_preset(folder, record, "discovery_gated")
+    plain, plain_metrics = run_preset(folder, record, "discovery")
     truth = record.demos[0].ground_truth
     assert truth is not None
     spans = {node.id: (node.start, node.end) for node in truth.walk()}
@@ -68,13 +68,20 @@ def test_gated_discovery_keeps_the_preparations_whole_but_merges_the_rear_pass(
         return any(abs(p - spans[node_id][0]) <= 5 for p in layer_change_points(tree, 3))
 
     g, d = gated.demos["demo_000"].tree, plain.demos["demo_000"].tree
-    # the stance changes before and after the pass and the roll under the belly stay whole
-    for node_id in ("1.1", "3.1", "2.2.1"):
+    # the stance changes before and after the pass stay whole; the roll under the belly
+    # keeps its arm lift apart but is not cut into its speed profile
+    for node_id in ("1.1", "3.1"):
         assert inside(d, node_id) and not inside(g, node_id), (node_id, inside(d, node_id))
-    # what it costs: the cabin turn and the rear wheels' set-down are not found (layer 2
-    # misses the start of 2.3, and the elbow of the merged parent keeps two points)
-    assert all(found(d, n) for n in ("2.2.2", "2.3.4")), layer_change_points(d, 3)
-    assert not any(found(g, n) for n in ("2.2.2", "2.3.4")), layer_change_points(g, 3)
+    assert len(inside(g, "2.2.1")) < len(inside(d, "2.2.1")), (
+        inside(g, "2.2.1"),
+        inside(d, "2.2.1"),
+    )
+    # and the pass's part moves are still found: the speed profile, silent there, does not
+    # set the penalty (noise_from: measured_channels)
+    assert all(found(g, n) for n in ("2.1.2", "2.1.3", "2.1.4", "2.3.2", "2.3.3", "2.3.4"))
+    f1, plain_f1 = (m["layers"][2]["f1"] for m in (metrics, plain_metrics))
+    # measured on these three demos: 0.82 against 0.76
+    assert f1 >= 0.8 and f1 > plain_f1, (f1, plain_f1)
 
 
 @pytest.mark.slow
