@@ -253,6 +253,9 @@ def _reevaluate(
         )
         if s.failures_by_last_option and s.links:
             typer.echo(f"  missed the goal, by the option that ran last: {s.failure_line()}")
+        if s.collision_parts:
+            struck = ", ".join(f"{part} {n}" for part, n in sorted(s.collision_parts.items()))
+            typer.echo(f"  struck the box (collisions): {struck}")
         if s.missed_episode_rate and s.goal_rate_after_miss is not None:
             typer.echo(
                 f"  some option missed its termination in {s.missed_episode_rate:.2f} of the "

@@ -85,6 +85,11 @@ class EpisodeSummary(Payload):
         description="Episodes that missed the goal, by the option running when they ended "
         "('-' for a flat policy), then by why they ended.",
     )
+    collision_parts: dict[str, int] = Field(
+        default_factory=dict,
+        description="Part groups that struck the box when an episode ended on a collision, "
+        "counted (an episode counts each part it struck with).",
+    )
 
     def failure_line(self) -> str:
         """``failures_by_last_option`` as text, most failures first:
@@ -123,6 +128,10 @@ class EpisodeOutcome(Payload):
     end_x: float | None = Field(None, description="base_x (m) when the episode ended.")
     end_y: float | None = Field(None, description="base_y (m) when it ended; y = 0 is the centre.")
     last_option: str | None = Field(None, description="The option running when it ended.")
+    struck_parts: list[str] = Field(
+        default_factory=list,
+        description="Ended on a collision: the part groups touching the box that may not.",
+    )
 
 
 class ControllerEvaluation(Payload):

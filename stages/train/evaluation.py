@@ -68,6 +68,7 @@ def run_episode(
     span = max(config.goal_x - x0, 1e-6)
     far_face = config.obstacle.depth  # obstacle_dx_rear < -depth: rear axle past the box
     best_x, total, steps, reason, crossed = x0, 0.0, 0, None, False
+    struck: list[str] = []
     lateral = abs(_raw(env, "base_y"))  # the slab's centre line is y = 0
     if frames is not None:
         frames.append(env.render())
@@ -86,6 +87,8 @@ def run_episode(
             frames.append(env.render())
         if terminated or truncated:
             reason = termination_reason(info) or ("truncated" if truncated else "terminated")
+            if reason == "collision":
+                struck = struck_parts(info, config.collision_allowed)
             if hasattr(controller, "end"):
                 controller.end(reason)
             break
@@ -105,6 +108,7 @@ def run_episode(
         "crossed_obstacle": bool(crossed or success),
         "fell": reason in FAILURE_REASONS and "collision" not in str(reason),
         "collision": "collision" in str(reason),
+        "struck_parts": struck,
         "lateral_offset_max": lateral,
         "lateral_offset_end": abs(y_end),
         "end_x": x_end,
@@ -113,6 +117,13 @@ def run_episode(
         "missed_terminations": missed_terminations(links),
         "links": links,
     }
+
+
+def struck_parts(info: dict[str, Any], allowed: Sequence[str]) -> list[str]:
+    """The part groups touching the box that may not (the env's ``obstacle_contact``, less
+    ``collision_allowed``): what ended an episode on a collision."""
+    contact = info.get("obstacle_contact") or {}
+    return sorted(part for part, hit in contact.items() if hit and part not in allowed)
 
 
 def unreached_links(links: Sequence[dict[str, Any]]) -> int:
@@ -147,6 +158,7 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
             (e["lateral_offset_end"] for e in episodes if e["success"]), default=None
         ),
         "failures_by_last_option": failures_by_last_option(episodes),
+        "collision_parts": _count([p for e in episodes for p in e.get("struck_parts", ())]),
         **recovery(episodes),
     }
     links: dict[str, list[bool]] = {}

@@ -88,6 +88,7 @@ def _outcomes(episodes: list[dict[str, Any]]) -> list[EpisodeOutcome]:
             end_x=e.get("end_x"),
             end_y=e.get("end_y"),
             last_option=e.get("last_option"),
+            struck_parts=e.get("struck_parts", []),
         )
         for e in episodes
     ]
