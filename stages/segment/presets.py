@@ -8,10 +8,11 @@
   level 3 a penalty tuned on the scripted expert; each demo segmented on its own.
 - ``pelt_one_shot``: the source report's method as the tree: PELT once over every log
   column (l2 cost, the penalty tuned for its best layer-3 F1), a flat tree.
-- ``discovery_gated``: ``discovery`` with level 3's channels gated by where the machine is
-  and a 5-step shortest segment: above every F1 floor of the discovery issue, but it loses
-  four true boundaries in every demo, and the options trained on its trees do not reach
-  the goal (README, "Segmentation"). Kept for the next attempt at layer 2's missed boundary.
+- ``discovery_gated``: ``discovery`` with level 3's channels gated by where the machine is,
+  its penalty from the channels whose noise can be measured, and a 5-step shortest segment:
+  above every per-layer F1 floor of the discovery issue, but the options trained on its
+  trees reach the goal less often than on ``discovery``'s (README, "Segmentation"): it keeps
+  the stance changes (1.1, 3.1) whole, and those long options are where its chains fail.
 
 A preset fills the settings the manifest leaves out (``levels``, ``depth``, ``algorithm``,
 ``consensus``); whatever the manifest gives wins. The channel groups below are shared by the
