@@ -31,6 +31,7 @@ from stages.segment.config import (
     RupturesLevel,
     RupturesSegmentConfig,
 )
+from stages.segment.levels import NoiseFrom
 
 Detector = Callable[[np.ndarray, int], list[int]]
 
@@ -108,13 +109,19 @@ def noise_variances(signal: np.ndarray) -> np.ndarray:
     a held command) has no measurable noise; it gets the largest variance a two-valued
     signal can have, (range / 2) ** 2, so that only long runs count as changes.
     """
+    return _noise(signal)[0]
+
+
+def _noise(signal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`noise_variances` and which channels' noise could be measured."""
     if len(signal) < 2:
-        return np.zeros(signal.shape[1])
+        return np.zeros(signal.shape[1]), np.zeros(signal.shape[1], dtype=bool)
     sigma = np.median(np.abs(np.diff(signal, axis=0)), axis=0) * 1.4826 / np.sqrt(2.0)
-    return np.where(sigma > FLAT_EPS, sigma**2, (np.ptp(signal, axis=0) / 2.0) ** 2)
+    measured = sigma > FLAT_EPS
+    return np.where(measured, sigma**2, (np.ptp(signal, axis=0) / 2.0) ** 2), measured
 
 
-def bic_penalty(signal: np.ndarray, noise_from: str = "every_channel") -> float:
+def bic_penalty(signal: np.ndarray, noise_from: NoiseFrom = "every_channel") -> float:
     """The Schwarz penalty of one change point on the l2 cost of ``signal`` (steps x d).
 
     ``noise_from="measured_channels"`` averages the noise variance over the channels whose
@@ -122,11 +129,9 @@ def bic_penalty(signal: np.ndarray, noise_from: str = "every_channel") -> float:
     of a segment (``only_while``) then does not charge its whole burst as noise.
     """
     n, d = signal.shape
-    variances = noise_variances(signal)
-    if noise_from == "measured_channels" and len(signal) >= 2:
-        measured = np.median(np.abs(np.diff(signal, axis=0)), axis=0) > FLAT_EPS
-        if measured.any():
-            variances = variances[measured]
+    variances, measured = _noise(signal)
+    if noise_from == "measured_channels" and measured.any():
+        variances = variances[measured]
     return float((d + 1) * np.log(n) * variances.mean())
 
 
@@ -147,7 +152,7 @@ def criterion_breakpoints(
     criterion: str,
     min_size: int,
     jump: int,
-    noise_from: str = "every_channel",
+    noise_from: NoiseFrom = "every_channel",
 ) -> list[int]:
     """Change points whose number the data chooses (exact l2 segmentation, linear kernel)."""
     n = len(signal)
@@ -173,7 +178,7 @@ def ruptures_breakpoints(
     n_bkps: int | None,
     window_width: int = 20,
     criterion: str | None = None,
-    noise_from: str = "every_channel",
+    noise_from: NoiseFrom = "every_channel",
 ) -> list[int]:
     """Inner change points from one ruptures algorithm; [] when nothing can be split."""
     n = len(signal)

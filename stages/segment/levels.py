@@ -163,6 +163,7 @@ class LevelFeatures(ChannelGroup):
 
 
 Criterion = Literal["bic", "elbow"]
+NoiseFrom = Literal["every_channel", "measured_channels"]
 
 
 class RupturesLevel(LevelFeatures):
@@ -176,7 +177,7 @@ class RupturesLevel(LevelFeatures):
         "'elbow' (the knee of the optimal cost against the number of change points, from "
         "none up to the BIC's count). Needs algorithm kernelcpd with cost l2 or linear.",
     )
-    noise_from: Literal["every_channel", "measured_channels"] = Field(
+    noise_from: NoiseFrom = Field(
         "every_channel",
         description="With criterion: whose noise variance the penalty is scaled by: every "
         "channel (one without measurable noise, an indicator or a held command, counts with "
