@@ -12,7 +12,8 @@ derived from the model and the config (values beyond a bound are clipped). ``fea
 maps each name to its index.
 
 Episodes end on: leaving the slab ("fell"), tilting beyond ``max_tilt_deg`` ("tipped"),
-a forbidden part touching the obstacle ("collision"), standing at the goal for
+a forbidden part touching the obstacle ("collision", with the part groups in
+``info["struck_parts"]``), standing at the goal for
 ``goal_hold_s`` ("goal"; counted from the episode start or the restored state), or
 NaN/diverging physics ("diverged", with ``info["diverged"] = True``); they are truncated
 at ``max_steps`` ("time_limit"). Contacts are checked at the end of each control step.
@@ -433,6 +434,8 @@ class ArterEnv(gym.Env):
         )
         ground, support, obstacle = self.contacts()
         reason = self._termination(raw, tilt, obstacle)
+        if reason == "collision":
+            info["struck_parts"] = self._struck(obstacle)
         info.update(
             reward_terms=terms,
             reward_weights=weights,
@@ -450,6 +453,12 @@ class ArterEnv(gym.Env):
             info["reason"] = "time_limit"
         return obs, reward, terminated, truncated, info
 
+    def _struck(self, obstacle: dict[str, bool]) -> list[str]:
+        """The part groups touching the box that may not (not in ``collision_allowed``)."""
+        return [
+            p for p, hit in obstacle.items() if hit and self._forbidden_part[CONTACT_PARTS.index(p)]
+        ]
+
     def _termination(self, raw: np.ndarray, tilt: float, obstacle: dict[str, bool]) -> str | None:
         f = self.features
         x, y, z = raw[f["base_x"]], raw[f["base_y"]], raw[f["base_z"]]
@@ -458,7 +467,7 @@ class ArterEnv(gym.Env):
             return "fell"
         if math.degrees(tilt) > self.config.max_tilt_deg:
             return "tipped"
-        if any(hit and self._forbidden_part[CONTACT_PARTS.index(p)] for p, hit in obstacle.items()):
+        if self._struck(obstacle):
             return "collision"
         dist = math.hypot(x - self.config.goal_x, y)
         speed = math.hypot(raw[f["base_vx"]], raw[f["base_vy"]])

@@ -87,8 +87,7 @@ def run_episode(
             frames.append(env.render())
         if terminated or truncated:
             reason = termination_reason(info) or ("truncated" if truncated else "terminated")
-            if reason == "collision":
-                struck = struck_parts(info, config.collision_allowed)
+            struck = list(info.get("struck_parts", []))  # the env names them on a collision
             if hasattr(controller, "end"):
                 controller.end(reason)
             break
@@ -117,13 +116,6 @@ def run_episode(
         "missed_terminations": missed_terminations(links),
         "links": links,
     }
-
-
-def struck_parts(info: dict[str, Any], allowed: Sequence[str]) -> list[str]:
-    """The part groups touching the box that may not (the env's ``obstacle_contact``, less
-    ``collision_allowed``): what ended an episode on a collision."""
-    contact = info.get("obstacle_contact") or {}
-    return sorted(part for part, hit in contact.items() if hit and part not in allowed)
 
 
 def unreached_links(links: Sequence[dict[str, Any]]) -> int:

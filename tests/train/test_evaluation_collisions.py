@@ -8,21 +8,27 @@ import numpy as np
 from env.arter_env import ArterEnv
 from env.config import EnvConfig
 from stages.evaluations import EpisodeSummary
-from stages.train.evaluation import struck_parts, summarize
+from stages.train.evaluation import summarize
 
 
-def test_a_collision_names_the_parts_that_struck_the_box() -> None:
-    env = ArterEnv(EnvConfig())
+def step_with_front_legs_in_the_box(config: EnvConfig) -> tuple[bool, dict]:
+    env = ArterEnv(config)
     env.reset(seed=0)
     env.data.qpos[0] = env.config.obstacle.x - 1.1  # the front legs inside the box's near face
     mujoco.mj_forward(env.model, env.data)
     _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape))
-    assert terminated and info["reason"] == "collision"
-    assert struck_parts(info, env.config.collision_allowed) == ["legs"]
-    # wheels and shovel may touch it (collision_allowed)
-    touching = {"wheels": True, "shovel": True, "chassis": False, "legs": True}
-    assert struck_parts({"obstacle_contact": touching}, ["wheels", "shovel"]) == ["legs"]
     env.close()
+    return terminated, info
+
+
+def test_a_collision_names_the_parts_that_struck_the_box() -> None:
+    terminated, info = step_with_front_legs_in_the_box(EnvConfig())
+    assert terminated and info["reason"] == "collision"
+    assert info["obstacle_contact"]["legs"] and info["struck_parts"] == ["legs"]
+    # a part the config allows to touch the box is neither a collision nor named
+    allowed = EnvConfig(collision_allowed=["wheels", "shovel", "legs"])
+    terminated, info = step_with_front_legs_in_the_box(allowed)
+    assert info["obstacle_contact"]["legs"] and not terminated and "struck_parts" not in info
 
 
 def test_the_summary_counts_the_struck_parts_over_episodes() -> None:
