@@ -12,7 +12,7 @@ from stages.record.scripted import record_expert_demos
 from stages.segment import BACKENDS
 from stages.segment.config import RupturesSegmentConfig
 from stages.segment.evaluation import layer_change_points
-from stages.types import RecordData, SegmentData
+from stages.types import RecordData, SegmentData, SegmentNode
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +29,14 @@ def run_preset(folder: Path, record: RecordData, preset: str) -> tuple[SegmentDa
     for rel in out.artifacts.values():
         assert ctx.abs(rel).stat().st_size > 10_000
     return out.data, out.metrics
+
+
+MARGIN = 5  # the stage's scoring margin (steps)
+
+
+def finds(tree: SegmentNode, layer: int, step: int) -> bool:
+    """Does the tree's layer have a change point within the margin of ``step``?"""
+    return any(abs(p - step) <= MARGIN for p in layer_change_points(tree, layer))
 
 
 @pytest.mark.slow
@@ -62,10 +70,10 @@ def test_gated_discovery_keeps_the_preparations_whole_and_finds_the_pass_moves(
 
     def inside(tree, node_id: str) -> list[int]:  # layer-3 points strictly inside a true phase
         start, end = spans[node_id]
-        return [p for p in layer_change_points(tree, 3) if start + 5 < p < end - 5]
+        return [p for p in layer_change_points(tree, 3) if start + MARGIN < p < end - MARGIN]
 
     def found(tree, node_id: str) -> bool:
-        return any(abs(p - spans[node_id][0]) <= 5 for p in layer_change_points(tree, 3))
+        return finds(tree, 3, spans[node_id][0])
 
     g, d = gated.demos["demo_000"].tree, plain.demos["demo_000"].tree
     # the stance changes before and after the pass stay whole; the roll under the belly
@@ -99,7 +107,7 @@ def test_count_given_preset_keeps_the_earlier_default(expert_record) -> None:
     starts = {node.id: node.start for node in truth.walk()}
 
     def found(layer: int, node_id: str) -> bool:
-        return any(abs(p - starts[node_id]) <= 5 for p in layer_change_points(tree, layer))
+        return finds(tree, layer, starts[node_id])
 
     # the shovel-travel channel times the rear pass (the arm stops travelling, before the lift)
     assert found(2, "2.3"), (layer_change_points(tree, 2), starts["2.3"])
