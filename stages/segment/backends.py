@@ -46,6 +46,7 @@ def level_plan(signal: np.ndarray, config: SegmentConfig, level: Any) -> LevelPl
         detector=detector,
         min_size=level.min_size or config.min_size,
         snap=level.snap,
+        unsplit_leaves=level.within == "unsplit_leaves",
     )
 
 

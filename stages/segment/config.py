@@ -178,6 +178,12 @@ class SegmentCommon(StageSettings):
             raise ValueError(
                 f"depth {self.depth} needs {self.depth} entries in levels, got {len(levels)}"
             )
+        for i, level in enumerate((levels or [])[: self.depth], start=1):
+            if level.within == "unsplit_leaves" and not 1 < i == self.depth:
+                raise ValueError(
+                    f"level {i}: within 'unsplit_leaves' is for the deepest level "
+                    f"(level {self.depth}) of a tree at least 2 deep"
+                )
         return self
 
 

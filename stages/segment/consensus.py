@@ -22,7 +22,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stages.alignment import map_index
-from stages.segment.hierarchy import LevelPlan, child_id, level_breakpoints, make_node
+from stages.segment.hierarchy import (
+    LevelPlan,
+    child_id,
+    level_breakpoints,
+    make_node,
+    split_unsplit_leaves,
+)
 from stages.types import SegmentNode
 
 
@@ -160,11 +166,18 @@ def consensus_trees(
     roots = [make_node("0", 0, axis.steps, step_dt) for axis, step_dt in zip(axes, dt, strict=True)]
     groups = [roots]
     depth_count = min(len(p) for p in plans)
-    for depth in range(1, depth_count + 1):
+    unsplit_leaves = plans[0][depth_count - 1].unsplit_leaves
+    for depth in range(1, depth_count + (0 if unsplit_leaves else 1)):
         next_groups: list[list[SegmentNode]] = []
         for group in groups:
             next_groups.extend(_split_group(group, plans, axes, dt, depth, settings))
         groups = next_groups
+    if unsplit_leaves:
+        split_unsplit_leaves(
+            roots,
+            depth_count,
+            lambda group: bool(_split_group(group, plans, axes, dt, depth_count, settings)),
+        )
     return roots
 
 

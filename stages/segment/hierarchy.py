@@ -4,14 +4,17 @@ Level 1 splits the whole demonstration, level ``l`` splits each segment of level
 with its own columns, scaling and stopping rule (coarse-to-fine). A segment the level does
 not split stays a leaf, which the evaluation carries down to deeper layers. A level may
 ``snap`` its change points onto change points the finest level finds in the same parent
-segment (coarse channels choose the change, fine channels time it). Children
-partition their parent exactly by construction: their bounds are the parent's bounds plus
-the detector's inner change points, each at least ``min_size`` apart.
+segment (coarse channels choose the change, fine channels time it). The deepest level may
+instead split only the leaves the levels above kept whole (``unsplit_leaves``), reached
+through one-child nodes so that every layer keeps its meaning (:func:`split_unsplit_leaves`).
+Children partition their parent exactly by construction: their bounds are the parent's
+bounds plus the detector's inner change points, each at least ``min_size`` apart.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +31,7 @@ class LevelPlan:
     detector: Detector
     min_size: int
     snap: int = 0
+    unsplit_leaves: bool = False  # splits only the leaves the levels above kept whole
 
 
 def child_id(parent_id: str, index: int) -> str:
@@ -43,8 +47,47 @@ def make_node(node_id: str, start: int, end: int, dt: float) -> SegmentNode:
 def build_tree(n_steps: int, dt: float, plans: list[LevelPlan]) -> SegmentNode:
     """The segment tree of one demonstration: root "0" over [0, n_steps), len(plans) levels deep."""
     root = make_node("0", 0, n_steps, dt)
-    _split(root, plans, depth=1, dt=dt)
+    if plans and plans[-1].unsplit_leaves:
+        _split(root, plans[:-1], depth=1, dt=dt)
+        split_unsplit_leaves([root], len(plans), lambda nodes: _split_leaf(nodes[0], plans, dt))
+    else:
+        _split(root, plans, depth=1, dt=dt)
     return root
+
+
+def pass_through(node: SegmentNode, depth: int) -> SegmentNode:
+    """Give ``node`` one child spanning it, and that child one, down to ``depth``; the deepest."""
+    while node.depth < depth:
+        child = SegmentNode(
+            id=child_id(node.id, 1),
+            start=node.start,
+            end=node.end,
+            t_start=node.t_start,
+            t_end=node.t_end,
+        )
+        node.children = [child]
+        node = child
+    return node
+
+
+def split_unsplit_leaves(
+    roots: list[SegmentNode], depth: int, split: Callable[[list[SegmentNode]], bool]
+) -> None:
+    """Level ``depth`` on the leaves shallower than ``depth - 1`` (phases the levels above
+    kept whole): each leaf's copies (one per tree in ``roots``, trees of one shape) are
+    reached through one-child nodes down to ``depth - 1`` and split there by ``split``; where
+    it finds no change point (returns False), the leaves stay as they were."""
+    leaves = zip(*(root.leaves() for root in roots), strict=True)
+    for group in [g for g in leaves if g[0].depth < depth - 1]:
+        if not split([pass_through(leaf, depth - 1) for leaf in group]):
+            for leaf in group:
+                leaf.children = []
+
+
+def _split_leaf(node: SegmentNode, plans: list[LevelPlan], dt: float) -> bool:
+    breakpoints = level_breakpoints(node, plans, len(plans))
+    _add_children(node, breakpoints, dt)
+    return bool(breakpoints)
 
 
 def level_breakpoints(node: SegmentNode, plans: list[LevelPlan], depth: int) -> list[int]:
@@ -62,14 +105,20 @@ def level_breakpoints(node: SegmentNode, plans: list[LevelPlan], depth: int) -> 
 def _split(node: SegmentNode, plans: list[LevelPlan], depth: int, dt: float) -> None:
     if depth > len(plans):
         return
-    breakpoints = level_breakpoints(node, plans, depth)
-    if not breakpoints:
-        return
-    bounds = [node.start, *breakpoints, node.end]
-    for index, (start, end) in enumerate(itertools.pairwise(bounds), start=1):
-        child = make_node(child_id(node.id, index), start, end, dt)
+    for child in _add_children(node, level_breakpoints(node, plans, depth), dt):
         _split(child, plans, depth + 1, dt)
-        node.children.append(child)
+
+
+def _add_children(node: SegmentNode, breakpoints: list[int], dt: float) -> list[SegmentNode]:
+    """``node``'s children at its inner change points ``breakpoints`` (none: it stays a leaf)."""
+    if not breakpoints:
+        return []
+    bounds = [node.start, *breakpoints, node.end]
+    node.children = [
+        make_node(child_id(node.id, index), start, end, dt)
+        for index, (start, end) in enumerate(itertools.pairwise(bounds), start=1)
+    ]
+    return node.children
 
 
 def snap_to(

@@ -26,6 +26,7 @@ KernelName = Literal["linear", "rbf", "cosine"]
 Transform = Literal["raw", "abs", "diff", "abs_diff"]
 Scaling = Literal["std", "noise", "range", "none"]
 Combine = Literal["none", "norm", "max", "part_max"]
+Within = Literal["level_above", "unsplit_leaves"]
 
 
 def check_selector(selector: str) -> str:
@@ -159,6 +160,14 @@ class LevelFeatures(ChannelGroup):
         description="Re-time this level's change points on those the deepest level finds in the "
         "same parent segment within this many steps: the subset (same count) with the least "
         "squared error of this level's signal (0: off).",
+    )
+    within: Within = Field(
+        "level_above",
+        description="Which segments this level splits: every segment of the level above, or "
+        "('unsplit_leaves', the deepest level only) just the leaves the levels above kept "
+        "whole, each reached through one-child nodes so that a layer keeps its meaning: a "
+        "phase the scored layers keep as one is still split into its motions for the options "
+        "(a node with one child spans the same steps as its child).",
     )
 
 

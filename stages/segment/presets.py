@@ -143,7 +143,18 @@ def gated_discovery_levels() -> list[RupturesLevel]:
         # channel, its bursts set the penalty, and the elbow kept 2 of the pass's 8 points
         noise_from="measured_channels",
     )
-    return [first, second, third]
+    return [first, second, third, gated_motions_level()]
+
+
+def gated_motions_level() -> RupturesLevel:
+    """discovery_gated's level 4: discovery's level 3 (part moves and speed profile, ungated)
+    on the phases the first three levels keep whole, for the options."""
+    return RupturesLevel(
+        features=COMMANDS,
+        more_channels=[WHEEL_COMMAND_RATE],
+        criterion="elbow",
+        within="unsplit_leaves",
+    )
 
 
 def count_given_levels() -> list[RupturesLevel]:
@@ -188,6 +199,7 @@ def preset_settings(name: str) -> dict[str, Any]:
         }
     if name == "discovery_gated":
         return {
+            "depth": 4,
             "levels": [lv.model_dump(exclude_defaults=True) for lv in gated_discovery_levels()],
             "min_size": GATED_MIN_SIZE,
         }
