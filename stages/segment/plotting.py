@@ -91,7 +91,9 @@ def plot_demo(
             title += (
                 f" (k/{voters}: demos of the consensus that found it; dotted: placed by alignment)"
             )
-        if truth is not None:
+        if truth is not None and layer > evaluation.tree_depth(truth):
+            title += ", below the ground truth's layers: not scored"
+        elif truth is not None:
             true_points = evaluation.layer_change_points(truth, layer)
             for point in true_points:
                 ax.axvline(point * dt, color="black", ls="--", lw=1.0)
