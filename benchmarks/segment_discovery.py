@@ -5,7 +5,8 @@ scripted backend, no video) and segments them with each preset of the segment st
 ruptures backend: ``discovery`` (the default: no counts, consensus across demos),
 ``count_given`` (the earlier default: two change points per parent at levels 1-2),
 ``pelt_one_shot`` (the source report's flat PELT) and ``discovery_gated`` (level 3 gated by
-where the machine is, 5-step shortest segment). Scores are the stage's own: per-layer F1
+where the machine is, 5-step shortest segment; its fourth level, below the ground truth's
+three layers, is not scored). Scores are the stage's own: per-layer F1
 against the expert's phase tree with the stage's margin (5 steps), averaged over a seed's
 demos; then the mean over seeds and a 95 % bootstrap interval (scipy.stats.bootstrap,
 percentile method, 10,000 resamples of the seeds).

@@ -197,8 +197,8 @@ class RupturesSegmentConfig(SegmentCommon):
         "presets): 'discovery' (each level's criterion chooses its count, demos vote), "
         "'count_given' (the earlier default: two change points per parent at levels 1-2, "
         "per demo), 'pelt_one_shot' (the source report's flat PELT), 'discovery_gated' "
-        "(discovery with level 3 gated by where the machine is: higher F1, but its options "
-        "reach the goal less often).",
+        "(discovery with level 3 gated by where the machine is, higher layer-3 F1, and a "
+        "level 4 that splits the phases kept whole into part moves for the options).",
     )
     algorithm: RupturesAlgorithm = "kernelcpd"
     cost: RupturesCost = Field(

@@ -10,9 +10,12 @@
   column (l2 cost, the penalty tuned for its best layer-3 F1), a flat tree.
 - ``discovery_gated``: ``discovery`` with level 3's channels gated by where the machine is,
   its penalty from the channels whose noise can be measured, and a 5-step shortest segment:
-  above every per-layer F1 floor of the discovery issue, but the options trained on its
-  trees reach the goal less often than on ``discovery``'s (README, "Segmentation"): it keeps
-  the stance changes (1.1, 3.1) whole, and those long options are where its chains fail.
+  above every per-layer F1 floor of the discovery issue. Level 3 keeps the stance changes
+  (1.1, 3.1) whole, as the expert's tree does, and a whole stance change is a long option
+  its chains failed in (goal 0.43 against discovery's 0.975, three training seeds), so a
+  fourth level, discovery's level 3 ungated, splits only the phases levels 1-3 keep whole
+  (``within="unsplit_leaves"``, below a one-child node): the options get their part moves
+  while layers 1-3, the scored ones, stay as they were.
 
 A preset fills the settings the manifest leaves out (``levels``, ``depth``, ``algorithm``,
 ``consensus``); whatever the manifest gives wins. The channel groups below are shared by the
