@@ -41,7 +41,9 @@ def segmentation_figure(
         for node in segments[1:]:
             ax.axvline(node.t_start, color="tab:blue", lw=1.2)
         text = f"layer {layer}: {len(segments) - 1} predicted"
-        if truth is not None:
+        if truth is not None and layer > evaluation.tree_depth(truth):
+            text += ", below the ground truth's layers: not scored"
+        elif truth is not None:
             true_points = evaluation.layer_change_points(truth, layer)
             for point in true_points:
                 ax.axvline(point * dt, color="black", ls="--", lw=1.0)
