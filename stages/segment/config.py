@@ -4,7 +4,7 @@ Two backends share one shape: a ``depth``, a list of ``levels`` (level 1 splits 
 demonstration, level 2 splits each level-1 segment, ...; :mod:`stages.segment.levels`), the
 ``consensus`` across demonstrations, the evaluation ``margin`` and the one-shot baseline. The
 ruptures backend's ``preset`` (:mod:`stages.segment.presets`) names a whole configuration:
-``discovery`` (default), ``count_given`` or ``pelt_one_shot``.
+``discovery_gated`` (default), ``discovery``, ``count_given`` or ``pelt_one_shot``.
 
 This module must stay cheap to import (no ruptures, numpy or pandas): ``arter validate``
 reads it.
@@ -33,6 +33,7 @@ from stages.segment.presets import (
     ARM_COMMANDED,
     ARM_COMMANDS,
     COMMANDS,
+    DEFAULT_PRESET,
     LIFTED_CHANNELS,
     SHOVEL_TRAVELS,
     WHEEL_COMMAND_RATE,
@@ -192,13 +193,14 @@ class RupturesSegmentConfig(SegmentCommon):
 
     backend: Literal["ruptures"] = "ruptures"
     preset: Preset = Field(
-        "discovery",
+        DEFAULT_PRESET,
         description="A named configuration that fills what is left out (stages.segment."
-        "presets): 'discovery' (each level's criterion chooses its count, demos vote), "
-        "'count_given' (the earlier default: two change points per parent at levels 1-2, "
-        "per demo), 'pelt_one_shot' (the source report's flat PELT), 'discovery_gated' "
-        "(discovery with level 3 gated by where the machine is, higher layer-3 F1, and a "
-        "level 4 that splits the phases kept whole into part moves for the options).",
+        "presets): 'discovery_gated' (the default: each level's criterion chooses its count, "
+        "demos vote, level 3 gated by where the machine is, and a level 4 that splits the "
+        "phases levels 1-3 keep whole into part moves for the options), 'discovery' (the same "
+        "without the gates and level 4: lower layer-3 F1), 'count_given' (two change points "
+        "per parent at levels 1-2, per demo), 'pelt_one_shot' (the source report's flat "
+        "PELT).",
     )
     algorithm: RupturesAlgorithm = "kernelcpd"
     cost: RupturesCost = Field(
@@ -213,9 +215,15 @@ class RupturesSegmentConfig(SegmentCommon):
     @model_validator(mode="before")
     @classmethod
     def _preset_fills_the_rest(cls, data: Any) -> Any:
-        if isinstance(data, dict) and isinstance(data.get("preset"), str):
-            return {**preset_settings(data["preset"]), **data}
-        return data
+        if not isinstance(data, dict):
+            return data
+        preset = data.get("preset", DEFAULT_PRESET)
+        if not isinstance(preset, str):
+            return data  # validation names the field
+        filled = preset_settings(preset)
+        if "levels" in data and "depth" not in data:
+            filled.pop("depth", None)  # the manifest's own levels: depth as for any levels
+        return {**filled, **data}
 
     @model_validator(mode="after")
     def _compatible(self) -> RupturesSegmentConfig:

@@ -1,6 +1,6 @@
 """The segment stage's named configurations (``"preset"`` in ``stages.segment``): pydantic only.
 
-- ``discovery`` (the default): every level lets the data choose its number of change points
+- ``discovery``: every level lets the data choose its number of change points
   (``criterion``), and the demonstrations vote (``consensus``): a boundary is kept where most
   of them found one, and every demo's tree gets the same shape.
 - ``count_given``: the earlier default, for comparison: levels 1 and 2 are told to find two
@@ -8,18 +8,19 @@
   level 3 a penalty tuned on the scripted expert; each demo segmented on its own.
 - ``pelt_one_shot``: the source report's method as the tree: PELT once over every log
   column (l2 cost, the penalty tuned for its best layer-3 F1), a flat tree.
-- ``discovery_gated``: ``discovery`` with level 3's channels gated by where the machine is,
-  its penalty from the channels whose noise can be measured, and a 5-step shortest segment:
-  above every per-layer F1 floor of the discovery issue. Level 3 keeps the stance changes
-  (1.1, 3.1) whole, as the expert's tree does, and a whole stance change is a long option
-  its chains failed in (goal 0.43 against discovery's 0.975, three training seeds), so a
-  fourth level, discovery's level 3 ungated, splits only the phases levels 1-3 keep whole
-  (``within="unsplit_leaves"``, below a one-child node): the options get their part moves
-  while layers 1-3, the scored ones, stay as they were.
+- ``discovery_gated`` (the default): ``discovery`` with level 3's channels gated by where the
+  machine is, its penalty from the channels whose noise can be measured, and a 5-step
+  shortest segment: above every per-layer F1 floor of the discovery issue. Level 3 keeps the
+  stance changes (1.1, 3.1) whole, as the expert's tree does, and a whole stance change is a
+  long option its chains failed in (goal 0.43 against discovery's 0.975, three training
+  seeds), so a fourth level, discovery's level 3 ungated, splits only the phases levels 1-3
+  keep whole (``within="unsplit_leaves"``, below a one-child node): the options get their
+  part moves while layers 1-3, the scored ones, stay as they were.
 
 A preset fills the settings the manifest leaves out (``levels``, ``depth``, ``algorithm``,
-``consensus``); whatever the manifest gives wins. The channel groups below are shared by the
-presets and named for what they say about the robot.
+``consensus``, ``min_size``); whatever the manifest gives wins, and a manifest that gives its
+own ``levels`` but no ``depth`` gets the usual depth (3), not the preset's. The channel
+groups below are shared by the presets and named for what they say about the robot.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ from typing import Any, Literal
 from stages.segment.levels import BocpdLevel, ChannelGroup, RupturesLevel
 
 Preset = Literal["discovery", "count_given", "pelt_one_shot", "discovery_gated"]
+#: the preset a segment config without one gets: the count-free preset whose layers score
+#: above the discovery issue's F1 floors (README, "Segmentation")
+DEFAULT_PRESET: Preset = "discovery_gated"
 
 ARM = ["part:boom", "part:dipper", "part:telescope", "part:shovel"]
 ARM_COMMANDS = ["part_a:boom", "part_a:dipper", "part_a:telescope", "part_a:shovel"]

@@ -73,7 +73,7 @@ def test_a_level_needs_exactly_one_stopping_rule() -> None:
 
 def test_the_default_gives_no_counts_and_no_level_sizes() -> None:
     config = RupturesSegmentConfig()
-    assert config.preset == "discovery" and config.consensus.enabled
+    assert config.preset == "discovery_gated" and config.consensus.enabled and config.depth == 4
     for level in config.levels:
         assert level.criterion in ("bic", "elbow")
         assert level.n_bkps is None and level.penalty is None and level.min_size is None
@@ -93,8 +93,15 @@ def test_presets_fill_what_the_manifest_leaves_out() -> None:
     assert RupturesSegmentConfig.model_validate(given.model_dump()) == given
     gated = RupturesSegmentConfig(preset="discovery_gated")
     assert gated.min_size == 5 and gated.consensus.enabled
-    assert gated.levels[:2] == RupturesSegmentConfig().levels[:2]
+    plain = RupturesSegmentConfig(preset="discovery")
+    assert gated.levels[:2] == plain.levels[:2] and plain.depth == 3 and plain.min_size == 3
     assert [len(g.only_while) for g in (gated.levels[2], *gated.levels[2].more_channels)] == [3, 1]
+    # level 4: discovery's level 3 on the phases kept whole
+    assert gated.depth == 4 and gated.levels[3].within == "unsplit_leaves"
+    assert gated.levels[3].features == plain.levels[2].features
+    # a manifest with its own levels and no depth gets the usual depth, not the preset's 4
+    own = RupturesSegmentConfig.model_validate({"levels": [lv.model_dump() for lv in plain.levels]})
+    assert own.preset == "discovery_gated" and own.depth == 3
     with pytest.raises(ValidationError, match="'pelt_one_shot' or 'discovery_gated'"):
         RupturesSegmentConfig.model_validate({"preset": "best"})
 

@@ -108,8 +108,8 @@ def test_depth_out_of_range_is_refused(depth: int) -> None:
 
 
 def test_config_contradictions_are_refused() -> None:
-    with pytest.raises(ValidationError, match="depth 4 needs 4 entries in levels, got 3"):
-        RupturesSegmentConfig(depth=4)
+    with pytest.raises(ValidationError, match="depth 5 needs 5 entries in levels, got 4"):
+        RupturesSegmentConfig(depth=5)
     with pytest.raises(ValidationError, match="dynp needs n_bkps"):
         RupturesSegmentConfig(preset="count_given", algorithm="dynp")
     with pytest.raises(ValidationError, match="criterion bic needs algorithm kernelcpd"):
