@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 from io import StringIO
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ from pydantic import ValidationError
 from rich.console import Console
 from rich.tree import Tree
 
-from pipeline.show import node_tree
+from pipeline.show import manifest_tree, node_tree
+from pipeline.store import load_manifest
 from stages.alignment import dtw
 from stages.segment import evaluation as ev
 from stages.segment.config import RupturesSegmentConfig
@@ -120,3 +122,11 @@ def test_show_puts_a_one_child_node_and_its_child_on_one_line() -> None:
     assert sum("2.1 (kept whole at layer 2)" in line for line in lines) == 1
     assert not any(line.strip().startswith(("├── 2.1 [", "└── 2.1 [")) for line in lines)
     assert any("2.1.3 [20.0-24.0 s, steps 100-120]" in line for line in lines)
+
+
+def test_show_names_the_segment_preset_of_the_shipped_manifests() -> None:
+    folder = Path(__file__).parents[2] / "manifests"
+    for name, preset in (("stepping.json", "discovery_gated"), ("stepping-full.json", "discovery")):
+        text = StringIO()
+        Console(file=text, width=200).print(manifest_tree(load_manifest(folder / name)))
+        assert f"segment: missing (ruptures, preset {preset})" in text.getvalue(), name
