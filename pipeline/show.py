@@ -85,7 +85,7 @@ def manifest_tree(loaded: LoadedManifest) -> Tree:
     for state in stage_states(manifest, loaded.manifest_dir):
         text = f"{state.stage}: [bold]{state.state}[/bold]"
         if state.backend:
-            preset = getattr(getattr(manifest.stages, state.stage, None), "preset", None)
+            preset = getattr(manifest.stage_config(state.stage), "preset", None)
             named = f", preset {preset}" if isinstance(preset, str) else ""
             text += f" ({escape(state.backend)}{escape(named)})"
         if state.reasons:
