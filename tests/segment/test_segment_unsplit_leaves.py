@@ -126,7 +126,8 @@ def test_show_puts_a_one_child_node_and_its_child_on_one_line() -> None:
 
 def test_show_names_the_segment_preset_of_the_shipped_manifests() -> None:
     folder = Path(__file__).parents[2] / "manifests"
-    for name, preset in (("stepping.json", "discovery_gated"), ("stepping-full.json", "discovery")):
+    named = (("stepping.json", "discovery_gated"), ("experiments/rl_vs_hrl.json", "discovery"))
+    for name, preset in named:
         text = StringIO()
         Console(file=text, width=200).print(manifest_tree(load_manifest(folder / name)))
         assert f"segment: missing (ruptures, preset {preset})" in text.getvalue(), name
