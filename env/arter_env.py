@@ -151,7 +151,7 @@ class ArterEnv(gym.Env):
             if part is not None:
                 self._geom_part[g] = CONTACT_PARTS.index(part)
         allowed = set(self.config.collision_allowed)
-        self._forbidden_part = np.array([p not in allowed for p in CONTACT_PARTS])
+        self._forbidden_parts = frozenset(p for p in CONTACT_PARTS if p not in allowed)
         self._qpos_rest = self.data.qpos.copy()
         for j in self._servo_joints:
             self._qpos_rest[self._qpos[j]] = JOINT_SPECS[j].rest
@@ -433,9 +433,10 @@ class ArterEnv(gym.Env):
             float(d.subtree_linvel[self.chassis_id][2]),
         )
         ground, support, obstacle = self.contacts()
-        reason = self._termination(raw, tilt, obstacle)
+        struck = self._struck(obstacle)
+        reason = self._termination(raw, tilt, struck)
         if reason == "collision":
-            info["struck_parts"] = self._struck(obstacle)
+            info["struck_parts"] = struck
         info.update(
             reward_terms=terms,
             reward_weights=weights,
@@ -455,11 +456,9 @@ class ArterEnv(gym.Env):
 
     def _struck(self, obstacle: dict[str, bool]) -> list[str]:
         """The part groups touching the box that may not (not in ``collision_allowed``)."""
-        return [
-            p for p, hit in obstacle.items() if hit and self._forbidden_part[CONTACT_PARTS.index(p)]
-        ]
+        return [p for p, hit in obstacle.items() if hit and p in self._forbidden_parts]
 
-    def _termination(self, raw: np.ndarray, tilt: float, obstacle: dict[str, bool]) -> str | None:
+    def _termination(self, raw: np.ndarray, tilt: float, struck: list[str]) -> str | None:
         f = self.features
         x, y, z = raw[f["base_x"]], raw[f["base_y"]], raw[f["base_z"]]
         x0, x1, half_w = self._slab
@@ -467,7 +466,7 @@ class ArterEnv(gym.Env):
             return "fell"
         if math.degrees(tilt) > self.config.max_tilt_deg:
             return "tipped"
-        if self._struck(obstacle):
+        if struck:
             return "collision"
         dist = math.hypot(x - self.config.goal_x, y)
         speed = math.hypot(raw[f["base_vx"]], raw[f["base_vy"]])
