@@ -120,7 +120,7 @@ def test_show_puts_a_one_child_node_and_its_child_on_one_line() -> None:
     Console(file=text, width=200).print(shown)
     lines = text.getvalue().splitlines()
     assert sum("2.1 (kept whole at layer 2)" in line for line in lines) == 1
-    assert not any(line.strip().startswith(("├── 2.1 [", "└── 2.1 [")) for line in lines)
+    assert not any("── 2.1 [" in line for line in lines)  # no line of its own
     assert any("2.1.3 [20.0-24.0 s, steps 100-120]" in line for line in lines)
 
 
