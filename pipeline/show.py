@@ -51,7 +51,7 @@ def node_tree(node: SegmentNode, branch: Tree, voters: int | None = None) -> Non
         found = f"{node.support}/{voters}" if voters else str(node.support)
         placed = "; placed here by the alignment" if node.aligned else ""
         label += f" [magenta](consensus boundary, found in {found} demos{placed})[/magenta]"
-    if len(node.children) == 1:
+    if node.kept_whole:
         # a phase kept whole at this layer and split one layer down: one line for both
         label += f" = [bold]{node.children[0].id}[/bold] (kept whole at layer {node.depth + 1})"
         node = node.children[0]

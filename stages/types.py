@@ -341,6 +341,17 @@ class SegmentNode(Payload):
     def depth(self) -> int:
         return 0 if self.id == "0" else self.id.count(".") + 1
 
+    @property
+    def kept_whole(self) -> bool:
+        """A phase kept whole at its layer and split one layer down: its one child spans the
+        same steps (``within: unsplit_leaves``; see stages.segment.hierarchy.pass_through).
+        The two are one phase, shown on one line and annotated once."""
+        return (
+            len(self.children) == 1
+            and self.children[0].start == self.start
+            and self.children[0].end == self.end
+        )
+
     def walk(self) -> Iterator[SegmentNode]:
         """Pre-order traversal (parents before children, children in time order)."""
         yield self

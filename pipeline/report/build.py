@@ -54,8 +54,8 @@ def seconds(value: float | None) -> str:
     return f"{int(minutes)} min {rest:.0f} s" if minutes else f"{rest:.1f} s"
 
 
-def render(view: ReportView) -> str:
-    """The page's HTML."""
+def template_environment() -> Any:
+    """The Jinja2 environment of the report's templates, with their filters."""
     from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
     environment = Environment(
@@ -67,7 +67,12 @@ def render(view: ReportView) -> str:
     )
     environment.filters["cell"] = cell
     environment.filters["seconds"] = seconds
-    return environment.get_template("report.html.j2").render(v=view)
+    return environment
+
+
+def render(view: ReportView) -> str:
+    """The page's HTML."""
+    return str(template_environment().get_template("report.html.j2").render(v=view))
 
 
 def _linked(view: ReportView) -> list[Path]:

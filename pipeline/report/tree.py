@@ -54,6 +54,9 @@ class NodeView:
     reward: RewardView | None
     option: OptionView | None
     children: list[NodeView] = field(default_factory=list)
+    # the ids one layer down (and further) that are this same phase, kept whole at this
+    # node's layer (SegmentNode.kept_whole): the outline shows them on this node's line
+    same_as: list[str] = field(default_factory=list)
 
     @property
     def leaf(self) -> bool:
@@ -95,10 +98,15 @@ def _option(option: OptionResult) -> OptionView:
 def node_view(
     node: SegmentNode, truth: SegmentNode | None, media: MediaResolver, demo_id: str
 ) -> NodeView:
-    """The outline of ``node`` and its descendants."""
+    """The outline of ``node`` and its descendants; a node kept whole and its child (the
+    same phase) are one entry, with the payloads of the deepest of them."""
     matched = best_truth(node, truth)
-    annotation, reward = node.annotation, node.reward
-    where = f"{demo_id} node {node.id}"
+    shown, same_as = node, []
+    while shown.kept_whole:
+        shown = shown.children[0]
+        same_as.append(shown.id)
+    annotation, reward = shown.annotation, shown.reward
+    where = f"{demo_id} node {shown.id}"
     return NodeView(
         id=node.id,
         depth=node.depth,
@@ -125,6 +133,7 @@ def node_view(
             reason=reward.validation.reason,
             source=reward.source.backend + (" (fallback)" if reward.fallback else ""),
         ),
-        option=None if node.option is None else _option(node.option),
-        children=[node_view(child, truth, media, demo_id) for child in node.children],
+        option=None if shown.option is None else _option(shown.option),
+        children=[node_view(child, truth, media, demo_id) for child in shown.children],
+        same_as=same_as,
     )

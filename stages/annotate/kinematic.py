@@ -17,7 +17,13 @@ from stages.annotate.inputs import DemoJob, load_log
 from stages.annotate.kinematics import JointLimit, describe_rows, segment_rows
 from stages.annotate.robot_description import read_joint_limits
 from stages.annotate.sentences import describe
-from stages.annotate.stage import DemoAnnotations, add_clips, resolve_resource, run_stage
+from stages.annotate.stage import (
+    DemoAnnotations,
+    add_clips,
+    described_nodes,
+    resolve_resource,
+    run_stage,
+)
 from stages.base import StageContext, StageOutput
 from stages.types import Annotation, SegmentNode
 
@@ -54,7 +60,7 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
     want_clips = config.clips.enabled and job.video is not None
     annotations: dict[str, Annotation] = {}
     clip_seconds = 0.0
-    for node in tree.walk():
+    for node in described_nodes(tree):
         annotations[node.id] = kinematic_annotation(
             log, node, limits, config.thresholds, job.obstacle_depth
         )

@@ -40,6 +40,31 @@ def resolve_resource(path: str, manifest_dir: str | Path) -> Path:
     return beside if beside.exists() else REPO_ROOT / candidate
 
 
+def described_nodes(tree: SegmentNode) -> list[SegmentNode]:
+    """The nodes a backend describes: every node but the child of one kept whole (the same
+    phase one layer down, see :attr:`SegmentNode.kept_whole`), which :func:`share_kept_whole`
+    gives its parent's annotation, clip included: one model call and one clip per phase."""
+    shared = kept_whole_sources(tree)
+    return [node for node in tree.walk() if node.id not in shared]
+
+
+def kept_whole_sources(tree: SegmentNode) -> dict[str, str]:
+    """For each child of a node kept whole, the described node whose annotation it takes
+    (down a chain of such nodes, the topmost)."""
+    source: dict[str, str] = {}
+    for node in tree.walk():
+        if node.kept_whole:
+            source[node.children[0].id] = source.get(node.id, node.id)
+    return source
+
+
+def share_kept_whole(tree: SegmentNode, annotations: dict[str, Annotation]) -> None:
+    """Give every child of a node kept whole its described node's annotation, in place."""
+    for child_id, source_id in kept_whole_sources(tree).items():
+        if source_id in annotations:
+            annotations[child_id] = annotations[source_id].model_copy(deep=True)
+
+
 def demo_clips(
     job: DemoJob, video: DemoVideo, nodes: list[SegmentNode], clips: dict[str, Any]
 ) -> dict[str, dict[str, Any]]:
@@ -78,9 +103,10 @@ def with_clip(annotation: Annotation, clip: dict[str, Any]) -> Annotation:
 def add_clips(
     job: DemoJob, video: DemoVideo, annotations: dict[str, Annotation], clips: dict[str, Any]
 ) -> float:
-    """Give every node's annotation its video window (and clip, keyframe); the seconds taken."""
+    """Give every annotated node its video window (and clip, keyframe); the seconds taken."""
     started = time.perf_counter()
-    for node_id, clip in demo_clips(job, video, list(job.tree.walk()), clips).items():
+    nodes = [node for node in job.tree.walk() if node.id in annotations]
+    for node_id, clip in demo_clips(job, video, nodes, clips).items():
         annotations[node_id] = with_clip(annotations[node_id], clip)
     return time.perf_counter() - started
 
@@ -98,9 +124,11 @@ def run_stage(
 
     node_payloads: dict[str, dict[str, Payload]] = {}
     rows: list[dict] = []
-    nodes = 0
+    nodes = described = 0
     seconds = clip_seconds = setup_seconds = 0.0
     for job, result in zip(jobs, results, strict=True):
+        described += len(result["annotations"])
+        share_kept_whole(job.tree, result["annotations"])
         node_payloads[job.demo_id] = dict(result["annotations"])
         nodes += len(result["annotations"])
         seconds += result["seconds"]
@@ -121,11 +149,14 @@ def run_stage(
     metrics = {
         **summarize(rows),
         "nodes": nodes,
+        # the nodes described (a kept-whole phase's child shares its parent's annotation)
+        "nodes_described": described,
         "demos": len(jobs),
-        # Per node: annotation and clip; setup (reading the log, loading a model) apart.
-        "seconds_per_node": round((seconds - setup_seconds) / nodes, 4),
+        # Per described node: annotation and clip; setup (reading the log, loading a model)
+        # apart.
+        "seconds_per_node": round((seconds - setup_seconds) / max(described, 1), 4),
         "seconds_per_node_without_clips": round(
-            (seconds - setup_seconds - clip_seconds) / nodes, 4
+            (seconds - setup_seconds - clip_seconds) / max(described, 1), 4
         ),
         "setup_seconds": round(setup_seconds, 3),
         "seconds": round(wall, 3),

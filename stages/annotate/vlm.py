@@ -26,7 +26,13 @@ from stages.annotate.prompting import (
     read_text,
 )
 from stages.annotate.robot_description import read_joint_limits
-from stages.annotate.stage import DemoAnnotations, add_clips, resolve_resource, run_stage
+from stages.annotate.stage import (
+    DemoAnnotations,
+    add_clips,
+    described_nodes,
+    resolve_resource,
+    run_stage,
+)
 from stages.base import StageContext, StageError, StageOutput
 from stages.types import Annotation, GenerationSettings, ModelAnswer
 
@@ -122,7 +128,7 @@ def annotate_demo(job: DemoJob) -> DemoAnnotations:
     clip_seconds = 0.0
     setup_seconds = time.perf_counter() - started
     with DemoVideo(Path(job.video), job.sim_seconds) as video:
-        for node in tree.walk():
+        for node in described_nodes(tree):
             node_started = time.perf_counter()
             window = video.window(node.t_start, node.t_end)
             frames = video.sample(window, config.frame_fps, config.num_frames, config.frame_width)

@@ -183,3 +183,36 @@ def test_demos_are_annotated_in_worker_processes(tmp_path, synthetic_description
         make_context(tmp_path / "s", config, video=False)
     )
     assert out.node_payloads["demo_000"] == serial.node_payloads["demo_000"]
+
+
+def test_a_phase_kept_whole_is_described_once_and_its_child_shares_it(
+    tmp_path, synthetic_description
+) -> None:
+    from stages.annotate.kinematic import KinematicBackend
+    from stages.annotate.stage import described_nodes
+
+    from .synthetic import demo_frame
+
+    frame, truth = demo_frame()
+    approach = next(n for n in truth.walk() if n.id == "1.2")
+    assert not approach.children  # a leaf of the synthetic tree: give it one child spanning it
+    approach.children = [
+        SegmentNode(
+            id="1.2.1",
+            start=approach.start,
+            end=approach.end,
+            t_start=approach.t_start,
+            t_end=approach.t_end,
+        )
+    ]
+    assert approach.kept_whole and not truth.kept_whole
+    assert "1.2.1" not in {n.id for n in described_nodes(truth)}
+    config = kinematic(synthetic_description)
+    out = KinematicBackend(config).run(make_context(tmp_path, config, logs=[(frame, truth)]))
+    payloads = out.node_payloads["demo_000"]
+    whole, child = payloads["1.2"], payloads["1.2.1"]
+    assert child.text == whole.text and child.parts == whole.parts == ["wheels"]
+    assert child.clip == whole.clip == "run/annotate/demo_000/node_1.2.mp4"  # one clip
+    assert not (tmp_path / "run" / "annotate" / "demo_000" / "node_1.2.1.mp4").exists()
+    m = out.metrics
+    assert m["nodes"] == len(list(truth.walk())) and m["nodes_described"] == m["nodes"] - 1

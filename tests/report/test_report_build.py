@@ -166,11 +166,13 @@ def test_the_report_of_a_real_run_links_its_files_and_stays_small(finished_run: 
     manifest = load_manifest(finished_run).manifest
     html = built.index.read_text()
     tree = manifest.results.segment.data.demos["demo_000"].tree
-    nodes = len(list(tree.walk()))
+    # a phase kept whole at its layer and its child are one entry, with one clip
+    entries = sum(not n.kept_whole for n in tree.walk())
+    assert entries < len(list(tree.walk()))  # the default trees have such phases
     # a video, a sheet and the segment stage's figure per demo, a keyframe and a clip per
-    # node, the curves, a best episode per controller: all the run's own files, linked
+    # entry, the curves, a best episode per controller: all the run's own files, linked
     curves = sum(p.endswith(".png") for p in manifest.results.train.artifacts.values())
-    assert built.linked == 3 + 2 * nodes + curves + 3
+    assert built.linked == 3 + 2 * entries + curves + 3
     assert built.folder_bytes < 1_000_000 and not (built.index.parent / "figures").exists()
     report_dir = built.index.parent
     for link in links(html):

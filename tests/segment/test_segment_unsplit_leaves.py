@@ -131,3 +131,20 @@ def test_show_names_the_segment_preset_of_the_shipped_manifests() -> None:
         text = StringIO()
         Console(file=text, width=200).print(manifest_tree(load_manifest(folder / name)))
         assert f"segment: missing (ruptures, preset {preset})" in text.getvalue(), name
+
+
+def test_the_report_outline_shows_a_phase_kept_whole_as_one_entry(tmp_path: Path) -> None:
+    from pipeline.report.build import template_environment
+    from pipeline.report.media import MediaResolver
+    from pipeline.report.tree import node_view
+
+    tree = build_tree(120, 0.2, plans(signals(1.0)))
+    whole = next(n for n in tree.walk() if n.id == "2")
+    assert whole.kept_whole and not tree.kept_whole
+    view = node_view(tree, None, MediaResolver(tmp_path, tmp_path), "demo_000")
+    second = view.children[1]
+    assert second.id == "2" and second.same_as == ["2.1"]
+    assert [c.id for c in second.children] == ["2.1.1", "2.1.2", "2.1.3"]  # 2.1's children
+    html = str(template_environment().get_template("macros.html.j2").module.node(view))
+    assert 'data-node="2.1"' not in html and "2 = 2.1" in html
+    assert "kept whole at layer 2" in html and 'data-node="2.1.3"' in html
