@@ -28,6 +28,55 @@ from stages.types import SegmentNode
 MAX_PLOTTED_COLUMNS = 12
 
 
+def draw_layer(
+    ax: Any,
+    tree: SegmentNode,
+    truth: SegmentNode | None,
+    layer: int,
+    dt: float,
+    margin: int,
+    voters: int | None = None,
+) -> None:
+    """One layer's strip on ``ax``: the predicted segments as alternating bands with solid
+    boundaries (dotted where the alignment placed them; with ``voters``, each boundary the
+    layer drew labelled "k/voters"), the ground truth's boundaries dashed, the layer's F1 in
+    the title ("not scored" below the ground truth's layers). The segment stage's PNGs and
+    the report's own figure both draw their strips with it."""
+    segments = evaluation.layer_partition(tree, layer)
+    for i, node in enumerate(segments):
+        ax.axvspan(node.t_start, node.t_end, color="tab:blue" if i % 2 else "tab:cyan", alpha=0.25)
+    for node in segments[1:]:
+        ax.axvline(node.t_start, color="tab:blue", lw=1.2, ls=":" if node.aligned else "-")
+        if voters and node.support is not None and node.depth == layer:
+            ax.text(
+                node.t_start,
+                0.98,
+                f"{node.support}/{voters}",
+                transform=ax.get_xaxis_transform(),
+                fontsize=6,
+                color="tab:blue",
+                ha="center",
+                va="top",
+                rotation=90,
+                bbox={"facecolor": "white", "edgecolor": "none", "pad": 0.5},
+            )
+    title = f"layer {layer}: {len(segments) - 1} predicted"
+    if voters:
+        title += f" (k/{voters}: demos of the consensus that found it; dotted: placed by alignment)"
+    if truth is not None and layer > evaluation.tree_depth(truth):
+        title += ", below the ground truth's layers: not scored"
+    elif truth is not None:
+        true_points = evaluation.layer_change_points(truth, layer)
+        for point in true_points:
+            ax.axvline(point * dt, color="black", ls="--", lw=1.0)
+        score = evaluation.score_points(
+            evaluation.layer_change_points(tree, layer), true_points, margin
+        )
+        title += f", {len(true_points)} true (dashed), F1 {score['f1']:.2f}"
+    ax.set_yticks([])
+    ax.set_title(title, fontsize=8, loc="left")
+
+
 def plot_demo(
     path: Path,
     frame: pd.DataFrame,
@@ -65,44 +114,7 @@ def plot_demo(
     ax.set_title(f"{demo_id}: signals (z-scored) and change points per layer")
     ax.legend(loc="upper right", fontsize=6, ncol=3)
     for layer, ax in enumerate(axes[1:], start=1):
-        segments = evaluation.layer_partition(tree, layer)
-        for i, node in enumerate(segments):
-            ax.axvspan(
-                node.t_start, node.t_end, color="tab:blue" if i % 2 else "tab:cyan", alpha=0.25
-            )
-        for node in segments[1:]:
-            style = ":" if node.aligned else "-"
-            ax.axvline(node.t_start, color="tab:blue", lw=1.2, ls=style)
-            if voters and node.support is not None and node.depth == layer:
-                ax.text(
-                    node.t_start,
-                    0.98,
-                    f"{node.support}/{voters}",
-                    transform=ax.get_xaxis_transform(),
-                    fontsize=6,
-                    color="tab:blue",
-                    ha="center",
-                    va="top",
-                    rotation=90,
-                    bbox={"facecolor": "white", "edgecolor": "none", "pad": 0.5},
-                )
-        title = f"layer {layer}: {len(segments) - 1} predicted"
-        if voters:
-            title += (
-                f" (k/{voters}: demos of the consensus that found it; dotted: placed by alignment)"
-            )
-        if truth is not None and layer > evaluation.tree_depth(truth):
-            title += ", below the ground truth's layers: not scored"
-        elif truth is not None:
-            true_points = evaluation.layer_change_points(truth, layer)
-            for point in true_points:
-                ax.axvline(point * dt, color="black", ls="--", lw=1.0)
-            score = evaluation.score_points(
-                evaluation.layer_change_points(tree, layer), true_points, config.margin
-            )
-            title += f", {len(true_points)} true (dashed), F1 {score['f1']:.2f}"
-        ax.set_yticks([])
-        ax.set_title(title, fontsize=8, loc="left")
+        draw_layer(ax, tree, truth, layer, dt, config.margin, voters)
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
