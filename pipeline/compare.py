@@ -9,7 +9,10 @@ configuration the number of seeds, the mean with a 95 % percentile bootstrap int
 (``scipy.stats.bootstrap``, fixed random state: the same folder gives the same table), the
 interquartile mean, min and max, and the per-seed values. Results measured under different
 evaluation protocols are refused, never mixed; a metric a manifest lacks is listed as
-missing there, never counted as zero.
+missing there, never counted as zero. A configuration is its settings, not its code: when
+its seeds ran different code in some stage (``results.<stage>.inputs.code``: one sweep's
+seeds 0-2 before a change, another's 3-4 after it), the table says which seeds ran which
+version, so that a reader can tell a refactor's merge from a mixed experiment.
 """
 
 from __future__ import annotations
@@ -64,11 +67,24 @@ class Problem(BaseModel):
     reason: str
 
 
+class CodeVersions(BaseModel):
+    """One stage of one configuration whose seeds ran more than one version of its code."""
+
+    configuration: str
+    stage: str
+    versions: dict[str, list[str]] = Field(
+        description="Code hash (first 10 characters) -> the seeds (or manifests) that ran it."
+    )
+
+
 class ComparisonTable(BaseModel):
     metrics: list[str]
     protocol: str | None
     rows: list[Row]
     problems: list[Problem] = Field(default_factory=list)
+    code: list[CodeVersions] = Field(
+        default_factory=list, description="Configurations whose seeds ran different code."
+    )
 
 
 def _config_label(loaded: LoadedManifest) -> str:
@@ -237,6 +253,35 @@ def _refuse_mixed_protocols(protocols: dict[str, set[str]]) -> None:
         )
 
 
+def _source_key(source: Source) -> str:
+    return str(source.seed) if source.seed is not None else source.name
+
+
+def code_versions(sources: list[Source]) -> list[CodeVersions]:
+    """Per configuration and stage, the code versions its seeds ran, where there are several
+    (a result recorded before code was fingerprinted counts as the version "unknown")."""
+    from stages import STAGE_ORDER
+
+    groups: dict[str, list[Source]] = {}
+    for source in sources:
+        groups.setdefault(source.configuration, []).append(source)
+    found = []
+    for configuration, members in groups.items():
+        for stage in STAGE_ORDER:
+            versions: dict[str, list[str]] = {}
+            for source in members:
+                result = source.loaded.manifest.results.get(stage)
+                if result is None:
+                    continue
+                code = str(result.inputs.get("code") or "unknown")[:10]
+                versions.setdefault(code, []).append(_source_key(source))
+            if len(versions) > 1:
+                found.append(
+                    CodeVersions(configuration=configuration, stage=stage, versions=versions)
+                )
+    return found
+
+
 def compare_sources(
     paths: list[Path],
     metrics: list[str],
@@ -265,7 +310,7 @@ def compare_sources(
                     continue
                 if protocol is not None:
                     protocols.setdefault(metric, set()).add(protocol)
-                key = str(source.seed) if source.seed is not None else source.name
+                key = _source_key(source)
                 if key in values:  # the same seed of one configuration twice: not a new seed
                     reason = f"seed {key} of {configuration} is counted from another folder"
                     if Problem(source=source.name, reason=reason) not in problems:
@@ -285,7 +330,13 @@ def compare_sources(
     _refuse_mixed_protocols(protocols)
     labels = sorted(set().union(*protocols.values())) if protocols else []
     protocol = "; ".join(labels) if labels else None
-    return ComparisonTable(metrics=metrics, protocol=protocol, rows=rows, problems=problems)
+    return ComparisonTable(
+        metrics=metrics,
+        protocol=protocol,
+        rows=rows,
+        problems=problems,
+        code=code_versions(sources),
+    )
 
 
 def _number(value: float | None) -> str:
@@ -310,6 +361,17 @@ def format_table(table: ComparisonTable) -> list[str]:
         lines.append(f"{row.configuration} / {row.metric}: {values or 'no values'}")
         if row.missing:
             lines.append(f"  missing in: {', '.join(row.missing)}")
+    # one line per configuration and split of its seeds, naming the stages split that way
+    splits: dict[tuple[str, tuple[tuple[str, ...], ...]], list[str]] = {}
+    for mixed in table.code:
+        split = tuple(sorted(tuple(keys) for keys in mixed.versions.values()))
+        splits.setdefault((mixed.configuration, split), []).append(mixed.stage)
+    for (configuration, split), stages in splits.items():
+        groups = " | ".join(", ".join(keys) for keys in split)
+        lines.append(
+            f"code: {configuration}: seeds {groups} ran different code in {', '.join(stages)} "
+            "(results.<stage>.inputs.code)"
+        )
     for problem in table.problems:
         lines.append(f"not compared: {problem.source}: {problem.reason}")
     return lines

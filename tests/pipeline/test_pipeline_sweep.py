@@ -132,12 +132,38 @@ def test_a_sweep_runs_shared_stages_once_resumes_and_compares(
     assert shown.returncode == 0 and "not compared: unit-seed2" in shown.stdout
 
 
-def _finished_sweep(base: Path, out: Path, seeds: list[int], rate: float) -> None:
+def _finished_sweep(
+    base: Path, out: Path, seeds: list[int], rate: float, code: str | None = None
+) -> None:
     spec = write_sweep(out, plan_sweep(base, out, seeds, "train", []))
     for child in spec.children:
         raw = json.loads((out / child.manifest).read_text())
         raw["results"] = {"train": {"status": "ok", "metrics": {"rate": rate}}}
+        if code is not None:
+            raw["results"]["train"]["inputs"] = {"code": code}
         (out / child.manifest).write_text(json.dumps(raw))
+
+
+def test_a_configuration_whose_seeds_ran_different_code_says_which_ran_which(
+    tmp_path: Path,
+) -> None:
+    """Two folders of one manifest's seeds are one configuration; when the code changed
+    between them, the table keeps them together and names the seeds of each version."""
+    from pipeline.compare import format_table
+
+    base = write_manifest_file(tmp_path)
+    _finished_sweep(base, tmp_path / "early", [0, 1], 0.75, code="a" * 64)
+    _finished_sweep(base, tmp_path / "late", [2], 0.5, code="b" * 64)
+    table = compare_sources([tmp_path / "early", tmp_path / "late"], ["train:rate"])
+    (row,) = table.rows
+    assert row.n == 3
+    (mixed,) = table.code
+    assert mixed.stage == "train" and mixed.versions == {"a" * 10: ["0", "1"], "b" * 10: ["2"]}
+    assert "code: base: seeds 0, 1 | 2 ran different code in train" in "\n".join(
+        format_table(table)
+    )
+    same = compare_sources([tmp_path / "early"], ["train:rate"])
+    assert same.code == [] and not any(line.startswith("code:") for line in format_table(same))
 
 
 def test_two_sweeps_base_arms_are_two_rows_unless_they_are_one_configuration(
