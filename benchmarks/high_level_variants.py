@@ -18,7 +18,11 @@ manifest's pinned protocol:
 - ``learned_clone``: the warm start alone: the demo order cloned (16 episodes), no masks;
 - ``learned_tuned``: the warm start, then 256 decisions of PPO, then the better of the two
   on 8 selection episodes (the train stage's default since the warm start), no masks;
-- ``learned_tuned_masked``: the same with the start-state masks.
+- ``learned_tuned_masked``: the same with the start-state masks;
+- ``chain_recovery`` / ``learned_recovery``: the chain / ``learned_tuned`` with the recovery
+  learned from replayed training episodes (:mod:`stages.train.high_level_recovery`:
+  ``--recovery-episodes`` chain episodes on the run's own ``high_level_recovery`` seeds, at
+  most ``--recovery-replays`` replays), trained once per run and shared by both.
 
 Every training seed comes from the run's own train-stage seed through the same named
 streams the train stage uses; the evaluation seeds (``--seed-offset``) are checked against
@@ -56,16 +60,18 @@ VARIANTS = (
     "learned_clone",
     "learned_tuned",
     "learned_tuned_masked",
+    "chain_recovery",
+    "learned_recovery",
 )
 
 
 def _high_level_settings(variant: str, base: Any) -> Any:
+    if variant in ("learned_tuned", "learned_recovery"):
+        return base.model_copy(update={"masking": False})
     if variant == "learned_scratch":
         return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})
     if variant == "learned_clone":
         return base.model_copy(update={"decisions": 0, "masking": False})
-    if variant == "learned_tuned":
-        return base.model_copy(update={"masking": False})
     return base.model_copy(update={"masking": True})
 
 
@@ -88,11 +94,44 @@ def _train_learned(variant: str, run: dict[str, Any]) -> tuple[Any, Any, dict[st
     return fit.model, hl, {"env_steps": fit.env_steps, "kept": fit.kept, "notes": fit.notes}
 
 
-def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int) -> dict[str, Any]:
+def _learn_recovery(run: dict[str, Any], hold: int, recovery: tuple[int, int]) -> Any:
+    """The run's recovery table, learned on its own ``high_level_recovery`` seeds."""
+    from stages.train.config import EvaluationConfig
+    from stages.train.evaluation import evaluate_controller
+    from stages.train.high_level_recovery import learn_recovery
+
+    episodes, replays = recovery
+    seeds = run["seeds"].high_level_recovery(episodes)
+    if set(seeds) & set(run["evaluation_seeds"]):
+        raise SystemExit("the recovery's training seeds overlap the evaluation episodes")
+
+    def run_episodes(controller: Any, chosen: Any) -> list[dict[str, Any]]:
+        settings = EvaluationConfig(
+            episodes=len(chosen),
+            start_noise=run["start_noise"],
+            max_steps=run["max_steps"],
+            video=False,
+        )
+        out = evaluate_controller(
+            run["env_config"], run["task_start"], controller, settings, list(chosen), None
+        )
+        return list(out["episodes"])
+
+    return learn_recovery(run["library"], hold, run_episodes, seeds, replays)
+
+
+def evaluate_run(
+    manifest: Path,
+    variants: list[str],
+    episodes: int,
+    offset: int,
+    recovery: tuple[int, int] = (24, 48),
+) -> dict[str, Any]:
     from env.config import EnvConfig
     from stages.train.config import EvaluationConfig
     from stages.train.evaluation import evaluate_controller
     from stages.train.high_level import LearnedController
+    from stages.train.high_level_recovery import RecoveringChain, RecoveringLearned
 
     saved = load_saved_run(manifest, episodes, offset)
     config, protocol, library, hold = saved.config, saved.protocol, saved.library, saved.hold
@@ -107,6 +146,7 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
         "start_noise": protocol.start_noise,
         "max_decisions": config.high_level.max_decisions or 2 * len(library),
         "max_steps": protocol.max_steps or env_cfg.max_steps,
+        "evaluation_seeds": list(settings.seeds),
     }
     evaluation = EvaluationConfig(
         episodes=episodes,
@@ -115,16 +155,25 @@ def evaluate_run(manifest: Path, variants: list[str], episodes: int, offset: int
         video=False,
     )
     out: dict[str, Any] = {"manifest": str(manifest), "options": len(library), "variants": {}}
+    table = None
     for variant in variants:
         started = time.perf_counter()
         info: dict[str, Any] = {}
-        if variant.startswith("chain"):
-            controller: Any = _chain_variant(variant, library, hold)
+        if variant.endswith("_recovery") and table is None:
+            table = _learn_recovery(run, hold, recovery)
+            out["recovery"] = table.as_dict()
+            out["recovery_seconds"] = round(time.perf_counter() - started, 1)
+        if variant == "chain_recovery":
+            controller: Any = RecoveringChain(library, hold, table)
+        elif variant.startswith("chain"):
+            controller = _chain_variant(variant, library, hold)
         else:
             model, hl, info = _train_learned(variant, run)
-            controller = LearnedController(
-                library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold
-            )
+            controller = (
+                RecoveringLearned if variant == "learned_recovery" else LearnedController
+            )(library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold)
+            if variant == "learned_recovery":
+                controller.recovery.table = table
         result = evaluate_controller(
             env_config, start, controller, evaluation, settings.seeds, None
         )
@@ -184,19 +233,30 @@ def _failures(episodes: list[dict[str, Any]]) -> dict[str, int]:
 def main() -> None:
     parser = replay_arguments(__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    parser.add_argument("--recovery-episodes", type=int, default=24)
+    parser.add_argument("--recovery-replays", type=int, default=48)
     args = parser.parse_args()
+    recovery = (args.recovery_episodes, args.recovery_replays)
     runs = []
     for manifest in manifests_named(args.paths):
-        run = evaluate_run(manifest, args.variants, args.episodes, args.seed_offset)
+        run = evaluate_run(manifest, args.variants, args.episodes, args.seed_offset, recovery)
         runs.append(run)
         if not args.json:
-            cells = ", ".join(f"{v} {r['goal']:.3f}" for v, r in run["variants"].items())
+            cells = ", ".join(
+                f"{v} {r['goal']:.3f} (after a miss {r['goal_rate_after_miss'] or 0:.3f})"
+                for v, r in run["variants"].items()
+            )
             print(f"{manifest.name}: goal {cells}", flush=True)
+            if "recovery" in run:
+                choices = run["recovery"]["choices"]
+                print(f"  recovery: {choices or 'none'} ({run['recovery']['env_steps']} env "
+                      f"steps, {run['recovery']['replays']} replays)", flush=True)  # fmt: skip
     summary = over_runs(
         {
             f"{variant}.{key}": [r["variants"][variant][key] for r in runs]
             for variant in args.variants
-            for key in ("goal", "crossed", "falls")
+            for key in ("goal", "goal_rate_after_miss", "crossed", "falls")
+            if all(r["variants"][variant][key] is not None for r in runs)
         }
     )
     if args.json:

@@ -102,6 +102,11 @@ class OptionsSeeds:
         """The teacher's episodes of the high level's warm start."""
         return self._many("high_level_imitation", count)
 
+    def high_level_recovery(self, count: int) -> list[int]:
+        """The chain's training episodes the learned recovery replays
+        (:mod:`stages.train.high_level_recovery`)."""
+        return self._many("high_level_recovery", count)
+
     def high_level_selection_env(self) -> int:
         """The env of those selection episodes (its start noise)."""
         return self._one("high_level_selection_env")

@@ -1,0 +1,287 @@
+"""What the high level learns to do after an option misses its termination: go on, run the
+option again (``retry``), or run the one before it and then it again (``back``).
+
+Owns: :class:`RecoveryTable` (per option: the choice taken after it misses, with the
+paired evidence behind every choice tried), :func:`learn_recovery`, which fills it from
+replayed training episodes, and the two controllers that apply it
+(:class:`RecoveringChain`, :class:`RecoveringLearned`).
+
+How it learns (Monte Carlo policy improvement at the semi-MDP's miss points, the "rollout"
+scheme of approximate policy iteration): the chain runs on training episodes; every link
+that ran out of steps or stalled short of its termination is a miss point. Episodes and
+options are deterministic, so replaying the same seeded episode with one choice changed at
+a miss point, the chain's order going on after it, gives a paired outcome: that episode's
+goal with the change against without. A change can save a failed episode or lose a won
+one; per option, a choice whose replays saved at least ``min_net_saves`` more episodes than
+they lost is taken after that option misses, otherwise the controller goes on. Half the
+``branches`` replays go to the failed episodes' miss points, the rest, for every option whose
+change saved one, to as many won episodes' miss points of that option: a change that saves
+as often as it breaks nets nothing, and a choice not replayed on as many won episodes as it
+saved is not taken. Each replay is a whole episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stages.train.high_level import ChainController, LearnedController, OptionLibrary
+
+#: The changes a miss point may get (going on is what the controller does without one).
+RECOVERY_CHOICES = ("retry", "back")
+
+
+@dataclass
+class ChoiceEvidence:
+    """Replays of one choice after one option missed: how often it changed the outcome."""
+
+    choice: str
+    replays: int = 0
+    saves: int = 0  # failed episodes it turned into goals
+    controls: int = 0  # of the replays, those of won episodes
+    breaks: int = 0  # won episodes it lost
+
+    @property
+    def net(self) -> int:
+        return self.saves - self.breaks
+
+
+@dataclass
+class RecoveryTable:
+    """Per option (node id): the choice after it misses its termination, and the evidence."""
+
+    choices: dict[str, str] = field(default_factory=dict)
+    evidence: dict[str, list[ChoiceEvidence]] = field(default_factory=dict)
+    episodes: int = 0  # training episodes of the chain
+    replays: int = 0
+    env_steps: int = 0  # the chain's episodes and the replays together
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "choices": dict(self.choices),
+            "evidence": {
+                node: [
+                    {"choice": e.choice, "replays": e.replays, "saves": e.saves,
+                     "controls": e.controls, "breaks": e.breaks}
+                    for e in rows
+                ]
+                for node, rows in self.evidence.items()
+            },
+            "episodes": self.episodes,
+            "replays": self.replays,
+            "env_steps": self.env_steps,
+        }  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RecoveryTable:
+        return cls(
+            choices={str(k): str(v) for k, v in data.get("choices", {}).items()},
+            evidence={
+                str(node): [ChoiceEvidence(**row) for row in rows]
+                for node, rows in data.get("evidence", {}).items()
+            },
+            episodes=int(data.get("episodes", 0)),
+            replays=int(data.get("replays", 0)),
+            env_steps=int(data.get("env_steps", 0)),
+        )
+
+    def summary(self) -> str:
+        taken = ", ".join(f"{node}: {c}" for node, c in self.choices.items()) or "none"
+        return (
+            f"recovery learned from {self.episodes} chain episodes and {self.replays} replays "
+            f"({self.env_steps} env steps): {taken}"
+        )
+
+
+def forced_options(choice: str, missed: int) -> list[int]:
+    """The options a choice runs after option ``missed`` missed its termination."""
+    if choice == "retry":
+        return [missed]
+    if choice == "back":
+        return [missed - 1, missed] if missed > 0 else [missed]
+    raise ValueError(f"{choice!r}: not a recovery choice ({', '.join(RECOVERY_CHOICES)})")
+
+
+def missed_termination(link: dict[str, Any]) -> bool:
+    """A link that ran out of steps or stalled short of its termination (a link the env
+    ended, by a fall, a collision or the goal, is no choice point)."""
+    return not link["reached"] and "env_reason" not in link
+
+
+class _Recovery:
+    """The table's choices for a controller: after a missed link, the options to run first
+    (each option recovered at most once per episode)."""
+
+    def __init__(self, table: RecoveryTable | None) -> None:
+        self.table = table
+        self.queue: list[int] = []
+        self.recovered: set[int] = set()
+
+    def restart(self) -> None:
+        self.queue, self.recovered = [], set()
+
+    def next_option(self, links: list[dict[str, Any]]) -> int | None:
+        if self.queue:
+            return self.queue.pop(0)
+        if self.table is None or not links or not missed_termination(links[-1]):
+            return None
+        missed = int(links[-1]["index"])
+        choice = self.table.choices.get(str(links[-1]["option"]))
+        if choice is None or missed in self.recovered:
+            return None
+        self.recovered.add(missed)
+        self.queue = forced_options(choice, missed)
+        return self.queue.pop(0)
+
+
+class RecoveringChain(ChainController):
+    """The chain in the tree's order, with the learned recovery after a missed termination
+    (the order goes on after the option that missed)."""
+
+    name = "chain"
+
+    def __init__(self, library: OptionLibrary, hold_after: int, table: RecoveryTable) -> None:
+        super().__init__(library, hold_after)
+        self.recovery = _Recovery(table)
+
+    def _restart(self) -> None:
+        super()._restart()
+        self.recovery.restart()
+
+    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        forced = self.recovery.next_option(self.runner.links)
+        return forced if forced is not None else super()._next_option(obs, raw)
+
+
+class RecoveringLearned(LearnedController):
+    """The learned high level's policy, with the learned recovery after a missed termination
+    (the policy decides again once the recovery's options have run)."""
+
+    def __init__(self, *args: Any, table: RecoveryTable | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.recovery = _Recovery(table)
+
+    def _restart(self) -> None:
+        super()._restart()
+        self.recovery.restart()
+
+    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        if self.decisions >= self.max_decisions:
+            return None
+        forced = self.recovery.next_option(self.runner.links)
+        if forced is None:
+            return super()._next_option(obs, raw)
+        self.decisions += 1
+        self.last = forced
+        return forced
+
+
+class _ChangedAt(ChainController):
+    """The plain chain with one change: once ``at`` links have run, ``choice``'s options."""
+
+    def __init__(self, library: OptionLibrary, hold_after: int, at: int, choice: str) -> None:
+        super().__init__(library, hold_after)
+        self.at, self.choice, self.queue = at, choice, []
+
+    def _restart(self) -> None:
+        super()._restart()
+        self.queue = []
+
+    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
+        links = self.runner.links
+        if len(links) == self.at and not self.queue:
+            self.queue = forced_options(self.choice, int(links[-1]["index"]))
+            self.at = -1
+        if self.queue:
+            return self.queue.pop(0)
+        return super()._next_option(obs, raw)
+
+
+@dataclass(frozen=True)
+class _MissPoint:
+    seed: int
+    at: int  # links run when the choice is made
+    option: int
+    won: bool  # whether the chain's own episode reached the goal
+
+
+def _miss_points(episodes: list[dict[str, Any]]) -> list[_MissPoint]:
+    return [
+        _MissPoint(int(e["seed"]), position + 1, int(link["index"]), bool(e["success"]))
+        for e in episodes
+        for position, link in enumerate(e["links"])
+        if missed_termination(link)
+    ]
+
+
+def _replay_plan(points: list[_MissPoint], saves: dict[int, int]) -> list[_MissPoint]:
+    """For every option whose change saved failed episodes (``saves``: option -> the most
+    any of its choices saved), as many won episodes' miss points of that option, in
+    episode order."""
+    wanted = dict(saves)
+    plan = []
+    for point in points:
+        if point.won and wanted.get(point.option, 0) > 0:
+            wanted[point.option] -= 1
+            plan.append(point)
+    return plan
+
+
+def learn_recovery(
+    library: OptionLibrary,
+    hold_after: int,
+    run_episodes: Callable[[Any, Sequence[int]], list[dict[str, Any]]],
+    seeds: Sequence[int],
+    branches: int,
+    min_net_saves: int = 1,
+) -> RecoveryTable:
+    """The recovery table of ``library``'s options, from the chain on training ``seeds``.
+
+    ``run_episodes(controller, seeds)`` runs the controller on those seeded episodes (the
+    task env, its start noise and step cap) and returns their records (``success``,
+    ``steps``, ``links``). At most ``branches`` replays.
+    """
+    table = RecoveryTable(episodes=len(seeds))
+    chain = run_episodes(ChainController(library, hold_after), list(seeds))
+    table.env_steps = sum(int(e["steps"]) for e in chain)
+    names = [entry.node_id for entry in library.entries]
+    evidence: dict[tuple[int, str], ChoiceEvidence] = {}
+    points = _miss_points(chain)
+
+    def replay(point: _MissPoint, choice: str) -> None:
+        (episode,) = run_episodes(_ChangedAt(library, hold_after, point.at, choice), [point.seed])
+        table.replays += 1
+        table.env_steps += int(episode["steps"])
+        row = evidence.setdefault((point.option, choice), ChoiceEvidence(choice))
+        row.replays += 1
+        row.saves += int(not point.won and bool(episode["success"]))
+        row.controls += int(point.won)
+        row.breaks += int(point.won and not bool(episode["success"]))
+
+    def choices_at(point: _MissPoint) -> list[str]:
+        return [c for c in RECOVERY_CHOICES if c != "back" or point.option > 0]
+
+    for point in (p for p in points if not p.won):  # half the replays for the failed ones
+        for choice in choices_at(point):
+            if table.replays < branches // 2:
+                replay(point, choice)
+    saved = {key for key, row in evidence.items() if row.saves}
+    most: dict[int, int] = {}
+    for (option, _choice), row in evidence.items():
+        most[option] = max(most.get(option, 0), row.saves)
+    for point in _replay_plan(points, {k: v for k, v in most.items() if v}):
+        for choice in choices_at(point):
+            if (point.option, choice) in saved and table.replays < branches:
+                replay(point, choice)
+    for (option, _choice), row in sorted(evidence.items()):
+        table.evidence.setdefault(names[option], []).append(row)
+    for node, rows in table.evidence.items():
+        # a choice counts only once it was replayed on as many won episodes as it saved
+        judged = [r for r in rows if r.controls >= r.saves]
+        best = max(judged, key=lambda r: (r.net, r.choice == "retry"), default=None)
+        if best is not None and best.net >= min_net_saves:
+            table.choices[node] = best.choice
+    return table
