@@ -1,0 +1,138 @@
+"""The learned recovery: which replays it runs, which choice it takes, how controllers apply it.
+
+The replays run on a scripted stand-in for the task (``run_episodes`` reads the controller's
+change and returns the outcome the script says), so the learning rule is tested exactly;
+the controllers on the real env are exercised by ``benchmarks/high_level_variants.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+
+from stages.train.high_level_recovery import (
+    RecoveringChain,
+    RecoveryTable,
+    _ChangedAt,
+    _Recovery,
+    forced_options,
+    learn_recovery,
+)
+
+
+@dataclass
+class Entry:
+    node_id: str
+
+
+class Library:
+    """What the controllers read of an option library here: the options' ids."""
+
+    def __init__(self, ids: list[str]) -> None:
+        self.entries = [Entry(i) for i in ids]
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+
+def link(index: int, node: str, reached: bool, **extra: Any) -> dict[str, Any]:
+    return {"option": node, "index": index, "reached": reached, "steps": 10, **extra}
+
+
+class Script:
+    """Seeds 1-2 fail and 3-5 win, each after option B (index 1) missed its termination; seed
+    6 wins without a miss. ``outcome[(choice, won)]``: what a change after B's miss does to
+    an episode the chain failed (won=False) or won."""
+
+    def __init__(self, outcome: dict[tuple[str, bool], bool], first_won: int = 3) -> None:
+        self.outcome, self.first_won = outcome, first_won
+        self.replayed: list[tuple[int, str]] = []
+
+    def __call__(self, controller: Any, seeds: list[int]) -> list[dict[str, Any]]:
+        out = []
+        for seed in seeds:
+            won = seed >= self.first_won
+            links = [link(0, "A", True), link(1, "B", seed == 6), link(2, "C", True)]
+            if isinstance(controller, _ChangedAt):
+                assert controller.at == 2  # changed after B's link
+                self.replayed.append((seed, controller.choice))
+                won = self.outcome[(controller.choice, won)]
+            out.append({"seed": seed, "success": won, "steps": 100, "links": links})
+        return out
+
+
+SEEDS = [1, 2, 3, 4, 5, 6]
+
+
+def test_a_choice_that_saves_failed_episodes_and_breaks_none_is_taken() -> None:
+    script = Script({("back", False): True, ("back", True): True,
+                     ("retry", False): False, ("retry", True): False})  # fmt: skip
+    table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=16)
+    assert table.choices == {"B": "back"}
+    rows = {r.choice: r for r in table.evidence["B"]}
+    # both choices at both failed episodes, then back (which saved 2) on 2 won episodes
+    assert (rows["back"].saves, rows["back"].controls, rows["back"].breaks) == (2, 2, 0)
+    assert (rows["retry"].saves, rows["retry"].controls) == (0, 0)
+    assert sorted(script.replayed) == [(1, "back"), (1, "retry"), (2, "back"), (2, "retry"),
+                                       (3, "back"), (4, "back")]  # fmt: skip
+    assert table.replays == 6 and table.episodes == 6
+    assert table.env_steps == 100 * (6 + 6)  # the chain's episodes and the replays
+    assert RecoveryTable.from_dict(table.as_dict()) == table
+    assert "B: back" in table.summary()
+
+
+def test_a_choice_that_breaks_as_many_won_episodes_as_it_saves_is_not_taken() -> None:
+    script = Script({("back", False): True, ("back", True): False,
+                     ("retry", False): False, ("retry", True): True})  # fmt: skip
+    table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=16)
+    assert table.choices == {}
+    rows = {r.choice: r for r in table.evidence["B"]}
+    assert (rows["back"].saves, rows["back"].breaks, rows["back"].net) == (2, 2, 0)
+
+
+def test_a_choice_not_replayed_on_as_many_won_episodes_as_it_saved_is_not_taken() -> None:
+    """Seeds 1-4 fail and only seed 5 wins after B's miss: back saves four and can be
+    checked on one won episode, too few to say it breaks none; and half of one replay is
+    none."""
+    script = Script({("back", False): True, ("back", True): True,
+                     ("retry", False): False, ("retry", True): True}, first_won=5)  # fmt: skip
+    table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=16)
+    rows = {r.choice: r for r in table.evidence["B"]}
+    assert (rows["back"].saves, rows["back"].controls, rows["back"].breaks) == (4, 1, 0)
+    assert table.choices == {}
+    table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=1)
+    assert table.replays == 0 and table.choices == {}
+
+
+def test_forced_options_and_the_controllers_queue() -> None:
+    assert forced_options("retry", 3) == [3]
+    assert forced_options("back", 3) == [2, 3] and forced_options("back", 0) == [0]
+    with pytest.raises(ValueError, match="'skip': not a recovery choice"):
+        forced_options("skip", 1)
+    recovery = _Recovery(RecoveryTable(choices={"B": "back"}))
+    assert recovery.next_option([link(0, "A", True)]) is None  # reached: go on
+    assert recovery.next_option([link(1, "B", False, env_reason="fell")]) is None
+    missed = [link(0, "A", True), link(1, "B", False)]
+    assert recovery.next_option(missed) == 0 and recovery.next_option(missed) == 1
+    assert recovery.next_option(missed) is None  # B is recovered once per episode
+    recovery.restart()
+    assert recovery.next_option(missed) == 0
+
+
+def test_the_recovering_chain_goes_on_in_the_trees_order_after_the_recovery() -> None:
+    import numpy as np
+
+    library: Any = Library(["A", "B", "C"])
+    chain = RecoveringChain(library, 0, RecoveryTable(choices={"B": "retry"}))
+    chain._restart()
+    none = np.zeros(1)
+    order = [chain._next_option(none, none)]
+    chain.runner.links.append(link(0, "A", True))
+    order.append(chain._next_option(none, none))
+    chain.runner.links.append(link(1, "B", False))
+    order.append(chain._next_option(none, none))  # B again
+    chain.runner.links.append(link(1, "B", False))
+    order.append(chain._next_option(none, none))  # then C, not B a third time
+    assert order == [0, 1, 1, 2]
