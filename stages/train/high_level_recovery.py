@@ -12,12 +12,13 @@ that ran out of steps or stalled short of its termination is a miss point. Episo
 options are deterministic, so replaying the same seeded episode with one choice changed at
 a miss point, the chain's order going on after it, gives a paired outcome: that episode's
 goal with the change against without. A change can save a failed episode or lose a won
-one; per option, a choice whose replays saved at least ``min_net_saves`` more episodes than
-they lost is taken after that option misses, otherwise the controller goes on. Half the
-``branches`` replays go to the failed episodes' miss points, the rest, for every option whose
-change saved one, to as many won episodes' miss points of that option: a change that saves
-as often as it breaks nets nothing, and a choice not replayed on as many won episodes as it
-saved is not taken. Each replay is a whole episode.
+one, and it is taken at every miss of its option, most of which happen in episodes the
+chain wins: per option, a choice is taken when its expected gain over the training
+episodes (:attr:`ChoiceEvidence.expected_gain`: the option's misses in failed episodes
+times the replays' save rate, less its misses in won ones times a cautious break rate) is
+at least ``min_gain`` episodes; otherwise the controller goes on. Half the ``branches``
+replays go to the failed episodes' miss points, the rest to won episodes' miss points of
+the options whose change saved one, the options in turn. Each replay is a whole episode.
 """
 
 from __future__ import annotations
@@ -43,10 +44,20 @@ class ChoiceEvidence:
     saves: int = 0  # failed episodes it turned into goals
     controls: int = 0  # of the replays, those of won episodes
     breaks: int = 0  # won episodes it lost
+    failed_points: int = 0  # the option's misses in the chain's failed training episodes
+    won_points: int = 0  # and in its won ones
 
     @property
-    def net(self) -> int:
-        return self.saves - self.breaks
+    def expected_gain(self) -> float:
+        """Episodes the choice would change for the better on the training episodes, were it
+        taken at every miss of the option: saves over the failed ones' misses at the rate
+        the replays saw, less breaks over the won ones' at a cautious rate (Laplace's rule:
+        one break more and one won replay more than seen, so that a choice replayed on few
+        won episodes cannot look harmless)."""
+        failed = self.replays - self.controls
+        save_rate = self.saves / failed if failed else 0.0
+        break_rate = (self.breaks + 1) / (self.controls + 2)
+        return self.failed_points * save_rate - self.won_points * break_rate
 
 
 @dataclass
@@ -65,7 +76,8 @@ class RecoveryTable:
             "evidence": {
                 node: [
                     {"choice": e.choice, "replays": e.replays, "saves": e.saves,
-                     "controls": e.controls, "breaks": e.breaks}
+                     "controls": e.controls, "breaks": e.breaks,
+                     "failed_points": e.failed_points, "won_points": e.won_points}
                     for e in rows
                 ]
                 for node, rows in self.evidence.items()
@@ -217,16 +229,15 @@ def _miss_points(episodes: list[dict[str, Any]]) -> list[_MissPoint]:
     ]
 
 
-def _replay_plan(points: list[_MissPoint], saves: dict[int, int]) -> list[_MissPoint]:
-    """For every option whose change saved failed episodes (``saves``: option -> the most
-    any of its choices saved), as many won episodes' miss points of that option, in
-    episode order."""
-    wanted = dict(saves)
-    plan = []
-    for point in points:
-        if point.won and wanted.get(point.option, 0) > 0:
-            wanted[point.option] -= 1
-            plan.append(point)
+def _control_plan(points: list[_MissPoint], options: set[int]) -> list[_MissPoint]:
+    """The won episodes' miss points of ``options``, taking the options in turn (each
+    option's points in episode order), so that a short budget spreads over all of them."""
+    queues = {o: [p for p in points if p.won and p.option == o] for o in sorted(options)}
+    plan: list[_MissPoint] = []
+    while any(queues.values()):
+        for queue in queues.values():
+            if queue:
+                plan.append(queue.pop(0))
     return plan
 
 
@@ -236,7 +247,7 @@ def learn_recovery(
     run_episodes: Callable[[Any, Sequence[int]], list[dict[str, Any]]],
     seeds: Sequence[int],
     branches: int,
-    min_net_saves: int = 1,
+    min_gain: float = 1.0,
 ) -> RecoveryTable:
     """The recovery table of ``library``'s options, from the chain on training ``seeds``.
 
@@ -269,19 +280,16 @@ def learn_recovery(
             if table.replays < branches // 2:
                 replay(point, choice)
     saved = {key for key, row in evidence.items() if row.saves}
-    most: dict[int, int] = {}
-    for (option, _choice), row in evidence.items():
-        most[option] = max(most.get(option, 0), row.saves)
-    for point in _replay_plan(points, {k: v for k, v in most.items() if v}):
+    for point in _control_plan(points, {option for option, _choice in saved}):
         for choice in choices_at(point):
             if (point.option, choice) in saved and table.replays < branches:
                 replay(point, choice)
     for (option, _choice), row in sorted(evidence.items()):
+        row.failed_points = sum(1 for p in points if p.option == option and not p.won)
+        row.won_points = sum(1 for p in points if p.option == option and p.won)
         table.evidence.setdefault(names[option], []).append(row)
     for node, rows in table.evidence.items():
-        # a choice counts only once it was replayed on as many won episodes as it saved
-        judged = [r for r in rows if r.controls >= r.saves]
-        best = max(judged, key=lambda r: (r.net, r.choice == "retry"), default=None)
-        if best is not None and best.net >= min_net_saves:
+        best = max(rows, key=lambda r: (r.expected_gain, r.choice == "retry"))
+        if best.expected_gain >= min_gain:
             table.choices[node] = best.choice
     return table

@@ -46,15 +46,17 @@ class Script:
     6 wins without a miss. ``outcome[(choice, won)]``: what a change after B's miss does to
     an episode the chain failed (won=False) or won."""
 
-    def __init__(self, outcome: dict[tuple[str, bool], bool], first_won: int = 3) -> None:
-        self.outcome, self.first_won = outcome, first_won
+    def __init__(
+        self, outcome: dict[tuple[str, bool], bool], first_won: int = 3, no_miss: int = 6
+    ) -> None:
+        self.outcome, self.first_won, self.no_miss = outcome, first_won, no_miss
         self.replayed: list[tuple[int, str]] = []
 
     def __call__(self, controller: Any, seeds: list[int]) -> list[dict[str, Any]]:
         out = []
         for seed in seeds:
             won = seed >= self.first_won
-            links = [link(0, "A", True), link(1, "B", seed == 6), link(2, "C", True)]
+            links = [link(0, "A", True), link(1, "B", seed == self.no_miss), link(2, "C", True)]
             if isinstance(controller, _ChangedAt):
                 assert controller.at == 2  # changed after B's link
                 self.replayed.append((seed, controller.choice))
@@ -72,38 +74,42 @@ def test_a_choice_that_saves_failed_episodes_and_breaks_none_is_taken() -> None:
     table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=16)
     assert table.choices == {"B": "back"}
     rows = {r.choice: r for r in table.evidence["B"]}
-    # both choices at both failed episodes, then back (which saved 2) on 2 won episodes
-    assert (rows["back"].saves, rows["back"].controls, rows["back"].breaks) == (2, 2, 0)
+    # both choices at both failed episodes, then back (which saved) on the 3 won ones
+    assert (rows["back"].saves, rows["back"].controls, rows["back"].breaks) == (2, 3, 0)
+    assert (rows["back"].failed_points, rows["back"].won_points) == (2, 3)
+    assert rows["back"].expected_gain == pytest.approx(2 * 1.0 - 3 * (1 / 5))
     assert (rows["retry"].saves, rows["retry"].controls) == (0, 0)
     assert sorted(script.replayed) == [(1, "back"), (1, "retry"), (2, "back"), (2, "retry"),
-                                       (3, "back"), (4, "back")]  # fmt: skip
-    assert table.replays == 6 and table.episodes == 6
-    assert table.env_steps == 100 * (6 + 6)  # the chain's episodes and the replays
+                                       (3, "back"), (4, "back"), (5, "back")]  # fmt: skip
+    assert table.replays == 7 and table.episodes == 6
+    assert table.env_steps == 100 * (6 + 7)  # the chain's episodes and the replays
     assert RecoveryTable.from_dict(table.as_dict()) == table
     assert "B: back" in table.summary()
 
 
-def test_a_choice_that_breaks_as_many_won_episodes_as_it_saves_is_not_taken() -> None:
+def test_a_choice_that_breaks_won_episodes_is_not_taken() -> None:
     script = Script({("back", False): True, ("back", True): False,
                      ("retry", False): False, ("retry", True): True})  # fmt: skip
     table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=16)
     assert table.choices == {}
     rows = {r.choice: r for r in table.evidence["B"]}
-    assert (rows["back"].saves, rows["back"].breaks, rows["back"].net) == (2, 2, 0)
+    assert (rows["back"].saves, rows["back"].breaks) == (2, 3)
+    assert rows["back"].expected_gain < 0
 
 
-def test_a_choice_not_replayed_on_as_many_won_episodes_as_it_saved_is_not_taken() -> None:
-    """Seeds 1-4 fail and only seed 5 wins after B's miss: back saves four and can be
-    checked on one won episode, too few to say it breaks none; and half of one replay is
-    none."""
+def test_a_choice_checked_on_too_few_of_its_won_episodes_is_not_taken() -> None:
+    """Two failed and ten won episodes miss B; six replays: three at the failed ones (back
+    saves one of one), three at won ones (none broken). Taken at every miss of B, back would
+    save 2 and, at the cautious rate (0 + 1) / (3 + 2), lose 2 of the 10: no gain."""
     script = Script({("back", False): True, ("back", True): True,
-                     ("retry", False): False, ("retry", True): True}, first_won=5)  # fmt: skip
-    table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=16)
+                     ("retry", False): False, ("retry", True): True}, no_miss=0)  # fmt: skip
+    seeds = list(range(1, 13))
+    table = learn_recovery(Library(["A", "B", "C"]), 0, script, seeds, branches=6)
     rows = {r.choice: r for r in table.evidence["B"]}
-    assert (rows["back"].saves, rows["back"].controls, rows["back"].breaks) == (4, 1, 0)
-    assert table.choices == {}
-    table = learn_recovery(Library(["A", "B", "C"]), 0, script, SEEDS, branches=1)
-    assert table.replays == 0 and table.choices == {}
+    assert (rows["back"].saves, rows["back"].controls, rows["back"].won_points) == (1, 3, 10)
+    assert rows["back"].expected_gain == pytest.approx(0.0) and table.choices == {}
+    table = learn_recovery(Library(["A", "B", "C"]), 0, script, seeds, branches=1)
+    assert table.replays == 0 and table.choices == {}  # half of one replay is none
 
 
 def test_forced_options_and_the_controllers_queue() -> None:
