@@ -19,6 +19,14 @@ times the replays' save rate, less its misses in won ones times a cautious break
 at least ``min_gain`` episodes; otherwise the controller goes on. Half the ``branches``
 replays go to the failed episodes' miss points, the rest to won episodes' miss points of
 the options whose change saved one, the options in turn. Each replay is a whole episode.
+
+Not yet part of the train stage: ``benchmarks/high_level_variants.py`` (variants
+``chain_recovery``, ``learned_recovery``) trains and evaluates it on finished runs. On the
+default trees' runs (5 training seeds each of ``stepping.json`` and ``stepping-full.json``,
+24 training episodes and 48 replays per run) it took no choice in any run, so it adds
+30-57k env steps and nothing else; a first rule that took a choice on one save and one
+harmless control replay lost 0.35 of the goal rate in one seed (README, "The learned
+recovery").
 """
 
 from __future__ import annotations
