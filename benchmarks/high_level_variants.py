@@ -169,11 +169,11 @@ def evaluate_run(
             controller = _chain_variant(variant, library, hold)
         else:
             model, hl, info = _train_learned(variant, run)
-            controller = (
-                RecoveringLearned if variant == "learned_recovery" else LearnedController
-            )(library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold)
+            args = (library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold)
             if variant == "learned_recovery":
-                controller.recovery.table = table
+                controller = RecoveringLearned(*args, table=table)
+            else:
+                controller = LearnedController(*args)
         result = evaluate_controller(
             env_config, start, controller, evaluation, settings.seeds, None
         )
