@@ -33,8 +33,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from benchmarks.saved_runs import (
     load_saved_run,
     manifests_named,
@@ -42,27 +40,10 @@ from benchmarks.saved_runs import (
     print_over_runs,
     replay_arguments,
 )
-from stages.train.high_level import ChainController, OptionLibrary
+from stages.train.high_level import ChainController
+from stages.train.high_level_recovery import OneChangeChain, missed_termination
 
 CHANGES = ("retry", "back", "skip")
-
-
-class OneChangeChain(ChainController):
-    """The chain with one decision changed: once ``at`` links have run, it starts option
-    ``choice`` instead of the next one, and goes on in the tree's order from there (with the
-    run's own retry settings everywhere else)."""
-
-    def __init__(
-        self, library: OptionLibrary, hold_after: int, at: int, choice: int, **chain: Any
-    ) -> None:
-        super().__init__(library, hold_after, **chain)
-        self.at, self.choice = at, choice
-
-    def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
-        if len(self.runner.links) == self.at:
-            self.next_index = self.choice + 1
-            return self.choice
-        return super()._next_option(obs, raw)
 
 
 def change_points(episode: dict[str, Any], n_options: int) -> list[tuple[int, str, int]]:
@@ -70,7 +51,7 @@ def change_points(episode: dict[str, Any], n_options: int) -> list[tuple[int, st
     its termination, one row per change that names an option of the library."""
     points = []
     for position, link in enumerate(episode["links"]):
-        if link["reached"] or "env_reason" in link:
+        if not missed_termination(link):
             continue
         index = int(link["index"])
         for change, choice in (("retry", index), ("back", index - 1), ("skip", index + 2)):

@@ -32,7 +32,7 @@ recovery").
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -79,21 +79,7 @@ class RecoveryTable:
     env_steps: int = 0  # the chain's episodes and the replays together
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "choices": dict(self.choices),
-            "evidence": {
-                node: [
-                    {"choice": e.choice, "replays": e.replays, "saves": e.saves,
-                     "controls": e.controls, "breaks": e.breaks,
-                     "failed_points": e.failed_points, "won_points": e.won_points}
-                    for e in rows
-                ]
-                for node, rows in self.evidence.items()
-            },
-            "episodes": self.episodes,
-            "replays": self.replays,
-            "env_steps": self.env_steps,
-        }  # fmt: skip
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RecoveryTable:
@@ -199,24 +185,22 @@ class RecoveringLearned(LearnedController):
         return forced
 
 
-class _ChangedAt(ChainController):
-    """The plain chain with one change: once ``at`` links have run, ``choice``'s options."""
+class OneChangeChain(ChainController):
+    """The chain with one decision changed: once ``at`` links have run, it starts option
+    ``choice`` instead of the next one, and goes on in the tree's order from there (with the
+    run's own retry settings, ``chain``, everywhere else). ``retry`` is the missed option's
+    own index, ``back`` the one before it (then the missed one again, as the order goes on)."""
 
-    def __init__(self, library: OptionLibrary, hold_after: int, at: int, choice: str) -> None:
-        super().__init__(library, hold_after)
-        self.at, self.choice, self.queue = at, choice, []
-
-    def _restart(self) -> None:
-        super()._restart()
-        self.queue = []
+    def __init__(
+        self, library: OptionLibrary, hold_after: int, at: int, choice: int, **chain: Any
+    ) -> None:
+        super().__init__(library, hold_after, **chain)
+        self.at, self.choice = at, choice
 
     def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
-        links = self.runner.links
-        if len(links) == self.at and not self.queue:
-            self.queue = forced_options(self.choice, int(links[-1]["index"]))
-            self.at = -1
-        if self.queue:
-            return self.queue.pop(0)
+        if len(self.runner.links) == self.at:
+            self.next_index = self.choice + 1
+            return self.choice
         return super()._next_option(obs, raw)
 
 
@@ -271,7 +255,10 @@ def learn_recovery(
     points = _miss_points(chain)
 
     def replay(point: _MissPoint, choice: str) -> None:
-        (episode,) = run_episodes(_ChangedAt(library, hold_after, point.at, choice), [point.seed])
+        first = forced_options(choice, point.option)[0]
+        (episode,) = run_episodes(
+            OneChangeChain(library, hold_after, point.at, first), [point.seed]
+        )
         table.replays += 1
         table.env_steps += int(episode["steps"])
         row = evidence.setdefault((point.option, choice), ChoiceEvidence(choice))

@@ -13,9 +13,9 @@ from typing import Any
 import pytest
 
 from stages.train.high_level_recovery import (
+    OneChangeChain,
     RecoveringChain,
     RecoveryTable,
-    _ChangedAt,
     _Recovery,
     forced_options,
     learn_recovery,
@@ -57,10 +57,11 @@ class Script:
         for seed in seeds:
             won = seed >= self.first_won
             links = [link(0, "A", True), link(1, "B", seed == self.no_miss), link(2, "C", True)]
-            if isinstance(controller, _ChangedAt):
+            if isinstance(controller, OneChangeChain):
                 assert controller.at == 2  # changed after B's link
-                self.replayed.append((seed, controller.choice))
-                won = self.outcome[(controller.choice, won)]
+                choice = "retry" if controller.choice == 1 else "back"  # B again, or A
+                self.replayed.append((seed, choice))
+                won = self.outcome[(choice, won)]
             out.append({"seed": seed, "success": won, "steps": 100, "links": links})
         return out
 
