@@ -257,16 +257,20 @@ def _source_key(source: Source) -> str:
     return str(source.seed) if source.seed is not None else source.name
 
 
+def _by_configuration(sources: list[Source]) -> dict[str, list[Source]]:
+    groups: dict[str, list[Source]] = {}
+    for source in sources:
+        groups.setdefault(source.configuration, []).append(source)
+    return groups
+
+
 def code_versions(sources: list[Source]) -> list[CodeVersions]:
     """Per configuration and stage, the code versions its seeds ran, where there are several
     (a result recorded before code was fingerprinted counts as the version "unknown")."""
     from stages import STAGE_ORDER
 
-    groups: dict[str, list[Source]] = {}
-    for source in sources:
-        groups.setdefault(source.configuration, []).append(source)
     found = []
-    for configuration, members in groups.items():
+    for configuration, members in _by_configuration(sources).items():
         for stage in STAGE_ORDER:
             versions: dict[str, list[str]] = {}
             for source in members:
@@ -297,10 +301,7 @@ def compare_sources(
     rows: list[Row] = []
     protocols: dict[str, set[str]] = {}  # metric -> the protocols its values were measured under
     for metric in metrics:
-        groups: dict[str, list[Source]] = {}
-        for source in sources:
-            groups.setdefault(source.configuration, []).append(source)
-        for configuration, members in groups.items():
+        for configuration, members in _by_configuration(sources).items():
             values: dict[str, float] = {}
             missing = []
             for source in members:
