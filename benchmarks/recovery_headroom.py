@@ -40,8 +40,9 @@ from benchmarks.saved_runs import (
     print_over_runs,
     replay_arguments,
 )
+from stages.train.evaluation import missed_termination
 from stages.train.high_level import ChainController
-from stages.train.high_level_recovery import OneChangeChain, missed_termination
+from stages.train.high_level_recovery import OneChangeChain
 
 CHANGES = ("retry", "back", "skip")
 

@@ -188,6 +188,49 @@ def evaluate(
 
 
 @app.command()
+def episodes(
+    manifest: ManifestArg,
+    evaluation_id: Annotated[
+        str | None,
+        typer.Option("--evaluation", "-e", help="A re-evaluation's id (eval-1, ...)."),
+    ] = None,
+    seed_offset: Annotated[
+        int | None,
+        typer.Option("--seed-offset", min=0, help="The latest re-evaluation from seed K."),
+    ] = None,
+    obstacle_height: Annotated[
+        float | None,
+        typer.Option("--obstacle-height", min=0.05, help="...at this box height (m)."),
+    ] = None,
+    controllers: Annotated[
+        list[str] | None,
+        typer.Option("--controller", "-c", help="Only this controller (repeatable)."),
+    ] = None,
+    failed: Annotated[bool, typer.Option("--failed", help="Only the failed episodes.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Exactly one JSON object.")] = False,
+) -> None:
+    """One re-evaluation's episodes: how each ended, where, and which options missed."""
+    from pipeline.episodes import choose_evaluation, episode_rows, render_tables
+    from pipeline.store import load_manifest
+    from stages.evaluations import SETTINGS
+
+    loaded = load_manifest(manifest)
+    chosen = choose_evaluation(loaded, evaluation_id, seed_offset, obstacle_height)
+    env = loaded.manifest.env
+    rows = episode_rows(chosen, env.goal_x, controllers, failed)
+    if as_json:
+        settings = chosen.model_dump(mode="json", include=SETTINGS)
+        payload = {"evaluation": settings, "episodes": [r.as_dict() for r in rows]}
+        sys.stdout.write(json.dumps(payload) + "\n")
+        return
+    from rich.console import Console
+
+    console = Console(width=None if sys.stdout.isatty() else 160)  # a pipe gets whole rows
+    for part in render_tables(chosen, rows, env.goal_radius):
+        console.print(part)
+
+
+@app.command()
 def report(
     manifest: ManifestArg,
     output: Annotated[

@@ -101,6 +101,22 @@ class EpisodeSummary(Payload):
         )
 
 
+class MissedTermination(Payload):
+    """One link of an episode that ended short of its termination and after which the
+    episode went on (the option ran into its step limit, or stalled): a choice point for a
+    high level's recovery."""
+
+    option: str = Field(description="The option's node id.")
+    position: int = Field(ge=0, description="Which link of the episode it was (0: the first).")
+    steps: int = Field(ge=0, description="Steps the option ran.")
+    stalled: bool = Field(False, description="Ended early, no closer to its gates (stall).")
+    short_of: dict[str, float | None] = Field(
+        default_factory=dict,
+        description="Per termination gate it did not reach: how far it stayed from holding "
+        "at its best, in the feature's units (None: no single comparison).",
+    )
+
+
 class EpisodeOutcome(Payload):
     """One evaluation episode."""
 
@@ -123,6 +139,11 @@ class EpisodeOutcome(Payload):
         description="Of those, the ones after which the episode went on (step limit or "
         "stall): the misses a high level can recover from (None: evaluated before it was "
         "recorded).",
+    )
+    missed: list[MissedTermination] = Field(
+        default_factory=list,
+        description="Those misses, in order (empty too for evaluations before this was "
+        "recorded: missed_terminations counts them there).",
     )
     lateral_offset_max: float | None = Field(None, description="Largest |base_y| (m) reached.")
     end_x: float | None = Field(None, description="base_x (m) when the episode ended.")

@@ -275,3 +275,92 @@ def _missed_gates(link: Mapping[str, Any]) -> str:
         if isinstance(miss, Mapping):
             parts.append(f"{gate} ({miss.get('runs')}x, {miss.get('shortfall_median')} short)")
     return "; ".join(parts)
+
+
+def reevaluations(manifest: ManifestBase) -> Table | None:
+    """Per re-evaluation (``arter evaluate --episodes``) and controller: goal, crossed,
+    falls, the goal rate after a missed termination and where the failed episodes ended."""
+    result = manifest.results.train
+    if result is None or not result.evaluations:
+        return None
+    rows: list[list[Cell]] = []
+    for evaluation in result.evaluations:
+        for name, controller in evaluation.controllers.items():
+            s = controller.summary
+            rows.append(
+                [
+                    evaluation.id,
+                    f"{evaluation.episodes} from {evaluation.seed_offset}",
+                    evaluation.obstacle_height,
+                    name,
+                    s.success_rate,
+                    s.crossed_rate,
+                    s.fall_rate,
+                    s.goal_rate_after_miss,
+                    s.failure_line(),
+                ]
+            )
+    columns = [
+        "evaluation",
+        "episodes (seeds from)",
+        "box (m)",
+        "controller",
+        "goal reached",
+        "crossed obstacle",
+        "falls",
+        "goal after a missed termination",
+        "failed: option running at the end, why",
+    ]
+    protocols = sorted({f"{e.protocol}@{e.protocol_digest}" for e in result.evaluations})
+    return Table(
+        "Re-evaluations of the saved agents", columns, rows, "protocol " + ", ".join(protocols)
+    )
+
+
+def failed_episodes(manifest: ManifestBase) -> Table | None:
+    """The latest re-evaluation at the manifest's box: its failed episodes, as ``arter
+    episodes --failed`` lists them."""
+    from pipeline.episodes import episode_rows, missed_text
+
+    result = manifest.results.train
+    box = manifest.env.obstacle.height
+    chosen = [
+        e for e in (result.evaluations if result else []) if abs(e.obstacle_height - box) < 1e-9
+    ]
+    if not chosen:
+        return None
+    evaluation = chosen[-1]
+    rows: list[list[Cell]] = [
+        [
+            r.controller,
+            r.seed,
+            r.outcome,
+            r.steps,
+            r.end_x,
+            r.end_y,
+            r.to_goal,
+            r.last_option,
+            ", ".join(r.struck_parts),
+            missed_text(r),
+        ]
+        for r in episode_rows(evaluation, manifest.env.goal_x, failed_only=True)
+    ]
+    if not rows:  # the re-evaluations' table already says that none failed
+        return None
+    columns = [
+        "controller",
+        "seed",
+        "outcome",
+        "steps",
+        "end x (m)",
+        "end y (m)",
+        "to goal (m)",
+        "last option",
+        "struck",
+        "missed terminations (gate: shortfall at best)",
+    ]
+    note = (
+        f"{evaluation.id}, {evaluation.episodes} episodes from seed {evaluation.seed_offset}; "
+        f"the goal counts within {manifest.env.goal_radius:g} m"
+    )
+    return Table("Failed episodes", columns, rows, note)

@@ -90,6 +90,8 @@ class TrainView:
     task: Table | None = None
     options: Table | None = None
     links: Table | None = None
+    evaluations: Table | None = None  # the re-evaluations, per controller
+    failed: Table | None = None  # the latest re-evaluation's failed episodes
     tensorboard: str | None = None  # the logdir, relative to the manifest's folder
 
 
@@ -221,6 +223,8 @@ def train_view(loaded: LoadedManifest, media: MediaResolver) -> TrainView:
         task=tables.task_success(manifest),
         options=tables.option_success(manifest),
         links=tables.chain_links(manifest),
+        evaluations=tables.reevaluations(manifest),
+        failed=tables.failed_episodes(manifest),
     )
     board = loaded.run_dir / "train"
     if board.is_dir() and next(board.rglob("tensorboard"), None) is not None:

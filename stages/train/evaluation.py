@@ -124,11 +124,16 @@ def unreached_links(links: Sequence[dict[str, Any]]) -> int:
     return sum(1 for link in links if not link["reached"])
 
 
+def missed_termination(link: dict[str, Any]) -> bool:
+    """A link that ran into its step limit or stalled without reaching its termination,
+    after which the controller chose what came next (a link the env ended, by a fall, a
+    collision or at the goal, is not a miss to recover from)."""
+    return not link["reached"] and "env_reason" not in link
+
+
 def missed_terminations(links: Sequence[dict[str, Any]]) -> int:
-    """Links that ran into their step limit or stalled without reaching their termination,
-    after which the controller chose what came next (a link the env ended, by a fall or at
-    the goal, is not a miss to recover from)."""
-    return sum(1 for link in links if not link["reached"] and "env_reason" not in link)
+    """How many links of an episode :func:`missed_termination`."""
+    return sum(1 for link in links if missed_termination(link))
 
 
 def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:

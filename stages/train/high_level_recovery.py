@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from stages.train.evaluation import missed_termination
 from stages.train.high_level import ChainController, LearnedController, OptionLibrary
 
 #: The changes a miss point may get (going on is what the controller does without one).
@@ -109,12 +110,6 @@ def forced_options(choice: str, missed: int) -> list[int]:
     if choice == "back":
         return [missed - 1, missed] if missed > 0 else [missed]
     raise ValueError(f"{choice!r}: not a recovery choice ({', '.join(RECOVERY_CHOICES)})")
-
-
-def missed_termination(link: dict[str, Any]) -> bool:
-    """A link that ran out of steps or stalled short of its termination (a link the env
-    ended, by a fall, a collision or the goal, is no choice point)."""
-    return not link["reached"] and "env_reason" not in link
 
 
 class _Recovery:

@@ -19,9 +19,15 @@ from typing import Any, Protocol
 import numpy as np
 
 from stages.base import StageContext, StageError
-from stages.evaluations import ControllerEvaluation, EpisodeOutcome, EpisodeSummary, Evaluation
+from stages.evaluations import (
+    ControllerEvaluation,
+    EpisodeOutcome,
+    EpisodeSummary,
+    Evaluation,
+    MissedTermination,
+)
 from stages.protocol import EvaluationProtocol
-from stages.train.evaluation import unreached_links
+from stages.train.evaluation import missed_termination, unreached_links
 from stages.types import TrainData
 
 
@@ -72,6 +78,21 @@ def task_start(ctx: StageContext) -> np.ndarray:
     return load_demo_states(ctx, match[0])[:1]
 
 
+def missed_terminations_of(links: list[dict[str, Any]]) -> list[MissedTermination]:
+    """The links of one episode that missed their termination while it went on."""
+    return [
+        MissedTermination(
+            option=str(link["option"]),
+            position=position,
+            steps=int(link["steps"]),
+            stalled=bool(link.get("stalled", False)),
+            short_of=dict(link.get("short_of", {})),
+        )
+        for position, link in enumerate(links)
+        if missed_termination(link)
+    ]
+
+
 def _outcomes(episodes: list[dict[str, Any]]) -> list[EpisodeOutcome]:
     return [
         EpisodeOutcome(
@@ -84,6 +105,7 @@ def _outcomes(episodes: list[dict[str, Any]]) -> list[EpisodeOutcome]:
             fell=e["fell"],
             missed_links=unreached_links(e["links"]),
             missed_terminations=e.get("missed_terminations"),
+            missed=missed_terminations_of(e["links"]),
             lateral_offset_max=e.get("lateral_offset_max"),
             end_x=e.get("end_x"),
             end_y=e.get("end_y"),

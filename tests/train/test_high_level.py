@@ -311,6 +311,14 @@ def test_a_link_that_runs_out_of_steps_says_which_gate_it_missed_and_by_how_much
     }
     # the chain went on after the miss: an episode to judge recovery on
     assert episode["missed_terminations"] >= 1
+    from stages.train.reevaluation import missed_terminations_of
+
+    recorded = missed_terminations_of(episode["links"])
+    assert len(recorded) == episode["missed_terminations"]
+    assert recorded[0].model_dump() == {
+        "option": link["option"], "position": 1, "steps": link["steps"], "stalled": False,
+        "short_of": link["short_of"],
+    }  # fmt: skip
     fell = {**episode, "success": False, "reason": "fell", "missed_terminations": 0}
     fell["links"] = [*episode["links"][:1], {**episode["links"][1], "env_reason": "fell"}]
     assert missed_terminations(fell["links"]) == 0  # a fall ends a link; it is no miss

@@ -111,6 +111,7 @@ def test_saved_agents_reevaluate_on_fresh_seeded_episodes(tmp_path: Path) -> Non
     chain = first.controllers["chain"]
     assert chain.summary.links and set(chain.summary.links) <= {"1", "2", "3", "4"}
     assert all(e.missed_terminations <= e.missed_links <= 4 for e in chain.episodes)
+    assert all(len(e.missed) == e.missed_terminations for e in chain.episodes)
     missed = [e for e in chain.episodes if e.missed_terminations]
     assert chain.summary.missed_episode_rate == len(missed) / 3
     assert chain.summary.goal_rate_after_miss == (
