@@ -19,6 +19,10 @@ manifest's pinned protocol:
 - ``learned_tuned``: the warm start, then 256 decisions of PPO, then the better of the two
   on 8 selection episodes (the train stage's default since the warm start), no masks;
 - ``learned_tuned_masked``: the same with the start-state masks;
+- ``learned_tuned_stop``: ``learned_tuned``'s policy (trained once, shared), whose sequence
+  ends, as the chain's does, once the tree's last option has reached its termination
+  (``learned_tuned`` decides on until its decision limit: its teacher runs the last option
+  again and again once the order is through);
 - ``chain_recovery`` / ``learned_recovery``: the chain / ``learned_tuned`` with the recovery
   learned from replayed training episodes (:mod:`stages.train.high_level_recovery`:
   ``--recovery-episodes`` chain episodes on the run's own ``high_level_recovery`` seeds, at
@@ -60,13 +64,14 @@ VARIANTS = (
     "learned_clone",
     "learned_tuned",
     "learned_tuned_masked",
+    "learned_tuned_stop",
     "chain_recovery",
     "learned_recovery",
 )
 
 
 def _high_level_settings(variant: str, base: Any) -> Any:
-    if variant in ("learned_tuned", "learned_recovery"):
+    if variant in ("learned_tuned", "learned_tuned_stop", "learned_recovery"):
         return base.model_copy(update={"masking": False})
     if variant == "learned_scratch":
         return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})
@@ -156,6 +161,7 @@ def evaluate_run(
     )
     out: dict[str, Any] = {"manifest": str(manifest), "options": len(library), "variants": {}}
     table = None
+    trained: dict[str, tuple[Any, Any, dict[str, Any]]] = {}  # by settings: one training
     for variant in variants:
         started = time.perf_counter()
         info: dict[str, Any] = {}
@@ -168,12 +174,16 @@ def evaluate_run(
         elif variant.startswith("chain"):
             controller = _chain_variant(variant, library, hold)
         else:
-            model, hl, info = _train_learned(variant, run)
+            key = _high_level_settings(variant, config.high_level).model_dump_json()
+            if key not in trained:
+                trained[key] = _train_learned(variant, run)
+            model, hl, info = trained[key]
             args = (library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold)
             if variant == "learned_recovery":
                 controller = RecoveringLearned(*args, table=table)
             else:
-                controller = LearnedController(*args)
+                stop = variant.endswith("_stop")
+                controller = LearnedController(*args, stop_after_last=stop)
         result = evaluate_controller(
             env_config, start, controller, evaluation, settings.seeds, None
         )

@@ -355,7 +355,12 @@ def takes_missed_flag(model: Any, base_size: int, n_options: int) -> bool:
 
 
 class LearnedController(_OptionSequence):
-    """Asks a trained high-level policy for the next option whenever the current one ends."""
+    """Asks a trained high-level policy for the next option whenever the current one ends.
+
+    With ``stop_after_last``, the sequence is over once the tree's last option has reached
+    its termination, as the chain's is (then it holds still): the policy decides only while
+    the task's last phase has not ended; without it, it decides until ``max_decisions``.
+    """
 
     name = "learned"
 
@@ -367,12 +372,14 @@ class LearnedController(_OptionSequence):
         mask_ratio: float,
         max_decisions: int,
         hold_after: int = 0,
+        stop_after_last: bool = False,
     ) -> None:
         super().__init__(library, hold_after)
         self.model = model
         self.masking = masking
         self.mask_ratio = mask_ratio
         self.max_decisions = max_decisions
+        self.stop_after_last = stop_after_last
         self.decisions = 0
         self.last: int | None = None
 
@@ -395,12 +402,22 @@ class LearnedController(_OptionSequence):
         return int(action)
 
     def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
-        if self.decisions >= self.max_decisions:
+        if self.decisions >= self.max_decisions or self._last_phase_over():
             return None
         k = self.choose(obs, raw)
         self.decisions += 1
         self.last = k
         return k
+
+    def _last_phase_over(self) -> bool:
+        links = self.runner.links
+        last = len(self.runner.library) - 1
+        return (
+            self.stop_after_last
+            and bool(links)
+            and links[-1]["index"] == last
+            and bool(links[-1]["reached"])
+        )
 
 
 class SemiMdpEnv(gym.Env):
