@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
 from stages.train.high_level_recovery import (
@@ -143,3 +145,34 @@ def test_the_recovering_chain_goes_on_in_the_trees_order_after_the_recovery() ->
     chain.runner.links.append(link(1, "B", False))
     order.append(chain._next_option(none, none))  # then C, not B a third time
     assert order == [0, 1, 1, 2]
+
+
+class LastOptionModel:
+    """A high-level policy that always picks the last option (the teacher's choice once the
+    demo order is through), with the observation layout of a 1-feature env and 3 options."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (1 + 3 + 2,), dtype=np.float32)
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> tuple[int, None]:
+        assert obs.shape == self.observation_space.shape
+        return 2, None
+
+
+def test_a_learned_sequence_that_stops_after_the_last_option_ends_as_the_chains_does() -> None:
+    from stages.train.high_level import LearnedController
+
+    library = Library(["A", "B", "C"])
+    obs, raw = np.zeros(1), np.zeros(1)
+
+    def next_after(links: list[dict[str, Any]], stop: bool) -> int | None:
+        controller = LearnedController(library, LastOptionModel(), False, 2.0, 10,
+                                       stop_after_last=stop)  # fmt: skip
+        controller.runner.links = links
+        return controller._next_option(obs, raw)
+
+    reached_last = [link(0, "A", True), link(1, "B", True), link(2, "C", True)]
+    missed_last = [*reached_last[:2], link(2, "C", False)]
+    assert next_after(reached_last, stop=True) is None  # the task's last phase is over
+    assert next_after(reached_last, stop=False) == 2  # it decides on: C again
+    assert next_after(missed_last, stop=True) == 2  # the last phase missed: the policy decides
+    assert next_after(reached_last[:2], stop=True) == 2  # not there yet
