@@ -11,12 +11,12 @@ the manifest only: no MuJoCo, torch or Prefect.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 from pipeline.store import LoadedManifest
 from stages.base import StageError
-from stages.evaluations import EpisodeOutcome, Evaluation, MissedTermination
+from stages.evaluations import EpisodeOutcome, Evaluation
 
 
 def choose_evaluation(
@@ -60,49 +60,21 @@ def choose_evaluation(
 
 @dataclass
 class EpisodeRow:
-    """One episode of one controller, as the table shows it."""
+    """One episode of one controller, and how far from the goal point it ended (m; None for
+    evaluations that did not record where)."""
 
     controller: str
-    seed: int
-    success: bool
-    outcome: str  # why it ended: goal, fell, tipped, collision, controller_done, time_limit, ...
-    steps: int
-    progress: float
-    end_x: float | None
-    end_y: float | None
-    to_goal: float | None  # distance (m) from the goal point at the end
-    lateral_offset_max: float | None
-    missed_terminations: int | None
-    missed: list[MissedTermination]
-    last_option: str | None
-    struck_parts: list[str]
+    episode: EpisodeOutcome
+    to_goal: float | None
 
     def as_dict(self) -> dict[str, Any]:
-        out = asdict(self)
-        out["missed"] = [m.model_dump() for m in self.missed]
-        return out
+        return {"controller": self.controller, **self.episode.model_dump(), "to_goal": self.to_goal}
 
 
 def _row(controller: str, e: EpisodeOutcome, goal_x: float) -> EpisodeRow:
-    to_goal = None
-    if e.end_x is not None and e.end_y is not None:
-        to_goal = math.hypot(e.end_x - goal_x, e.end_y)
-    return EpisodeRow(
-        controller=controller,
-        seed=e.seed,
-        success=e.success,
-        outcome=e.reason,
-        steps=e.steps,
-        progress=e.progress,
-        end_x=e.end_x,
-        end_y=e.end_y,
-        to_goal=to_goal,
-        lateral_offset_max=e.lateral_offset_max,
-        missed_terminations=e.missed_terminations,
-        missed=list(e.missed),
-        last_option=e.last_option,
-        struck_parts=list(e.struck_parts),
-    )
+    if e.end_x is None or e.end_y is None:
+        return EpisodeRow(controller, e, None)
+    return EpisodeRow(controller, e, math.hypot(e.end_x - goal_x, e.end_y))
 
 
 def episode_rows(
@@ -131,11 +103,12 @@ def episode_rows(
 def missed_text(row: EpisodeRow) -> str:
     """``3.2.2 (base_x > 19.13: 0.948 short), 3.2.3 stalled (...)``, or the bare count for an
     evaluation that did not record which options missed."""
-    if not row.missed:
-        count = row.missed_terminations
+    episode = row.episode
+    if not episode.missed:
+        count = episode.missed_terminations
         return "-" if not count else f"{count} (options not recorded)"
     parts = []
-    for miss in row.missed:
+    for miss in episode.missed:
         gates = ", ".join(
             f"{gate}: {'?' if short is None else f'{short:g}'} short"
             for gate, short in miss.short_of.items()
@@ -180,16 +153,17 @@ def render_tables(evaluation: Evaluation, rows: list[EpisodeRow], goal_radius: f
                        "last option", "struck", "missed terminations"):  # fmt: skip
             table.add_column(column, overflow="fold", no_wrap=column != "missed terminations")
         for r in (r for r in rows if r.controller == name):
-            colour = "green" if r.success else "red"
+            e = r.episode
+            colour = "green" if e.success else "red"
             table.add_row(
-                str(r.seed),
-                f"[{colour}]{r.outcome}[/{colour}]",
-                str(r.steps),
-                "-" if r.end_x is None else f"{r.end_x:.2f}, {_number(r.end_y)}",
+                str(e.seed),
+                f"[{colour}]{e.reason}[/{colour}]",
+                str(e.steps),
+                "-" if e.end_x is None else f"{e.end_x:.2f}, {_number(e.end_y)}",
                 _number(r.to_goal),
-                _number(r.lateral_offset_max),
-                r.last_option or "-",
-                ", ".join(r.struck_parts) or "-",
+                _number(e.lateral_offset_max),
+                e.last_option or "-",
+                ", ".join(e.struck_parts) or "-",
                 missed_text(r),
             )
         out.extend([table, Text(controller_footer(evaluation, name))])

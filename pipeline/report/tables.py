@@ -333,12 +333,15 @@ def failed_episodes(manifest: ManifestBase) -> Table | None:
     rows: list[list[Cell]] = [
         [
             r.controller,
-            r.seed,
-            r.outcome,
-            r.steps,
-            *(None if v is None else round(v, 2) for v in (r.end_x, r.end_y, r.to_goal)),
-            r.last_option,
-            ", ".join(r.struck_parts),
+            r.episode.seed,
+            r.episode.reason,
+            r.episode.steps,
+            *(
+                None if v is None else round(v, 2)
+                for v in (r.episode.end_x, r.episode.end_y, r.to_goal)
+            ),
+            r.episode.last_option,
+            ", ".join(r.episode.struck_parts),
             missed_text(r),
         ]
         for r in episode_rows(evaluation, manifest.env.goal_x, failed_only=True)

@@ -94,11 +94,11 @@ def test_rows_say_where_each_episode_ended_and_which_options_missed(evaluated: P
     first = choose_evaluation(loaded)  # the latest at the manifest's own box: eval-1
     assert first.id == "eval-1" and first.seed_offset == 9000
     rows = episode_rows(first, GOAL_X)
-    assert [(r.controller, r.seed) for r in rows][:5] == [
+    assert [(r.controller, r.episode.seed) for r in rows][:5] == [
         ("chain", 9000), ("chain", 9001), ("chain", 9002), ("chain", 9003), ("learned", 9000),
     ]  # fmt: skip
     failed = episode_rows(first, GOAL_X, controllers=["chain"], failed_only=True)
-    assert [r.seed for r in failed] == [9001, 9003]
+    assert [r.episode.seed for r in failed] == [9001, 9003]
     short = failed[1]
     assert short.to_goal == pytest.approx(math.hypot(1.5, 0.8))
     assert missed_text(short) == (
