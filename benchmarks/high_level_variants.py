@@ -16,13 +16,14 @@ manifest's pinned protocol:
 - ``learned_scratch``: the learned high level as trained before the warm start existed
   (MaskablePPO from a uniform policy, 256 decisions, masks);
 - ``learned_clone``: the warm start alone: the demo order cloned (16 episodes), no masks;
-- ``learned_tuned``: the warm start, then 256 decisions of PPO, then the better of the two
-  on 8 selection episodes (the train stage's default since the warm start), no masks;
+- ``learned_tuned``: the warm start, then the manifest's PPO decisions, then the better of
+  the two on 8 selection episodes, no masks, deciding until its decision limit (the train
+  stage's default from the warm start until ``high_level.stop_after_last``);
 - ``learned_tuned_masked``: the same with the start-state masks;
 - ``learned_tuned_stop``: ``learned_tuned``'s policy (trained once, shared), whose sequence
   ends, as the chain's does, once the tree's last option has reached its termination
-  (``learned_tuned`` decides on until its decision limit: its teacher runs the last option
-  again and again once the order is through);
+  (``learned_tuned`` decides on: its teacher runs the last option again and again once the
+  order is through); the train stage's default now (``high_level.stop_after_last``);
 - ``chain_recovery`` / ``learned_recovery``: the chain / ``learned_tuned`` with the recovery
   learned from replayed training episodes (:mod:`stages.train.high_level_recovery`:
   ``--recovery-episodes`` chain episodes on the run's own ``high_level_recovery`` seeds, at

@@ -206,6 +206,14 @@ class HighLevelConfig(BaseModel):
     max_decisions: int = Field(
         0, ge=0, description="Decisions per episode before truncation; 0 = 2 x n_options."
     )
+    stop_after_last: bool = Field(
+        True,
+        description="The controller's sequence ends, as the chain's does, once the tree's last "
+        "option has reached its termination (it then holds still); the policy decides again "
+        "after the last option missed. false: it decides until max_decisions, running the last "
+        "option again and again as its teacher does once the demo order is through (on the "
+        "reference physics that cost 0.075-0.275 of the goal rate in 3 of 5 seeds).",
+    )
 
 
 class BaselineConfig(BaseModel):

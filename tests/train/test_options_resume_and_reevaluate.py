@@ -17,7 +17,7 @@ from stages.protocol import protocol_named
 from stages.train.config import OptionsTrainConfig
 from stages.train.options_backend import OptionsBackend
 from stages.train.options_saved import load_option_controllers
-from stages.train.reevaluation import ReevaluationSettings, reevaluate
+from stages.train.reevaluation import ReevaluationSettings, evaluation_env, reevaluate
 from stages.train.toy_demo import make_demo_context
 from stages.types import SegmentData, TrainData
 
@@ -132,6 +132,9 @@ def test_saved_agents_reevaluate_on_fresh_seeded_episodes(tmp_path: Path) -> Non
     assert metrics["task_success"].keys() == {"chain", "learned", "ppo"}
     assert metrics["goal_after_miss"]["ppo"] is None  # a flat policy has no options to miss
     assert metrics["settings"]["seed_offset"] == 9000
+    env_config = evaluation_env(ctx, settings)
+    learned = backend.load_controllers(ctx, env_config)["learned"]
+    assert learned.stop_after_last  # high_level.stop_after_last, true by default
 
 
 @pytest.mark.slow
