@@ -212,7 +212,8 @@ class HighLevelConfig(BaseModel):
         "option has reached its termination (it then holds still); the policy decides again "
         "after the last option missed. false: it decides until max_decisions, running the last "
         "option again and again as its teacher does once the demo order is through (on the "
-        "reference physics that cost 0.075-0.275 of the goal rate in 3 of 5 seeds).",
+        "reference physics' gated runs, 5 training seeds: below the stop in every seed, "
+        "goal 0.63 against 0.725; README, 'Where there is room').",
     )
 
 
