@@ -17,13 +17,15 @@ manifest's pinned protocol:
   (MaskablePPO from a uniform policy, 256 decisions, masks);
 - ``learned_clone``: the warm start alone: the demo order cloned (16 episodes), no masks;
 - ``learned_tuned``: the warm start, then the manifest's PPO decisions, then the better of
-  the two on 8 selection episodes, no masks, deciding until its decision limit (the train
-  stage's default from the warm start until ``high_level.stop_after_last``);
+  the two on 8 selection episodes, no masks, deciding until its decision limit after the
+  last option too (``high_level.after_last: decide``, the train stage's way from the warm
+  start until session 17);
 - ``learned_tuned_masked``: the same with the start-state masks;
-- ``learned_tuned_stop``: ``learned_tuned``'s policy (trained once, shared), whose sequence
-  ends, as the chain's does, once the tree's last option has reached its termination
-  (``learned_tuned`` decides on: its teacher runs the last option again and again once the
-  order is through); the train stage's default now (``high_level.stop_after_last``);
+- ``learned_tuned_stop`` / ``learned_tuned_hold``: ``learned_tuned``'s policy (trained once,
+  shared), whose sequence ends, as the chain's does, once the tree's last option has
+  reached its termination (``after_last: stop``), or which holds still there as the chain
+  does and decides on only if the episode outlasts the hold (``after_last: hold``, the
+  default now);
 - ``chain_recovery`` / ``learned_recovery``: the chain / ``learned_tuned`` with the recovery
   learned from replayed training episodes (:mod:`stages.train.high_level_recovery`:
   ``--recovery-episodes`` chain episodes on the run's own ``high_level_recovery`` seeds, at
@@ -66,13 +68,14 @@ VARIANTS = (
     "learned_tuned",
     "learned_tuned_masked",
     "learned_tuned_stop",
+    "learned_tuned_hold",
     "chain_recovery",
     "learned_recovery",
 )
 
 
 def _high_level_settings(variant: str, base: Any) -> Any:
-    if variant in ("learned_tuned", "learned_tuned_stop", "learned_recovery"):
+    if variant in ("learned_tuned", "learned_tuned_stop", "learned_tuned_hold", "learned_recovery"):
         return base.model_copy(update={"masking": False})
     if variant == "learned_scratch":
         return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})
@@ -183,8 +186,10 @@ def evaluate_run(
             if variant == "learned_recovery":
                 controller = RecoveringLearned(*args, table=table)
             else:
-                stop = variant.endswith("_stop")
-                controller = LearnedController(*args, stop_after_last=stop)
+                after = {"learned_tuned_stop": "stop", "learned_tuned_hold": "hold"}.get(
+                    variant, "decide"
+                )
+                controller = LearnedController(*args, after_last=after)
         result = evaluate_controller(
             env_config, start, controller, evaluation, settings.seeds, None
         )

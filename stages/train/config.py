@@ -206,14 +206,14 @@ class HighLevelConfig(BaseModel):
     max_decisions: int = Field(
         0, ge=0, description="Decisions per episode before truncation; 0 = 2 x n_options."
     )
-    stop_after_last: bool = Field(
-        True,
-        description="The controller's sequence ends, as the chain's does, once the tree's last "
-        "option has reached its termination (it then holds still); the policy decides again "
-        "after the last option missed. false: it decides until max_decisions, running the last "
-        "option again and again as its teacher does once the demo order is through (on the "
-        "reference physics' gated runs, 5 training seeds: below the stop in every seed, "
-        "goal 0.63 against 0.725; README, 'Where there is room').",
+    after_last: Literal["decide", "stop", "hold"] = Field(
+        "hold",
+        description="What the learned controller does once the tree's last option has reached "
+        "its termination: decide: the policy decides on until max_decisions (its teacher runs "
+        "the last option again and again there); stop: the sequence ends, as the chain's does; "
+        "hold: it holds still as the chain does and decides on only if the episode still runs "
+        "after the hold (no goal). After a last option that missed, the policy decides in "
+        "every case (README, 'Where there is room').",
     )
 
 

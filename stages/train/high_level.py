@@ -265,6 +265,9 @@ class _OptionSequence(ABC):
                 if self._held < self.hold_after:
                     self._held += 1
                     return np.zeros(env.action_space.shape, dtype=np.float32)
+                if self._goes_on_after_hold():
+                    self._held = 0
+                    return self.act(obs, env)
                 self.done = True
                 return None
             self.runner.start(k)
@@ -275,6 +278,11 @@ class _OptionSequence(ABC):
 
     def _restart(self) -> None:  # noqa: B027  (a hook: the chain and learned ones override it)
         """Forget the previous episode's choices (nothing to forget by default)."""
+
+    def _goes_on_after_hold(self) -> bool:
+        """Whether, the hold over and the episode still running, the sequence starts again
+        (never, by default: it is done)."""
+        return False
 
     @abstractmethod
     def _next_option(self, obs: np.ndarray, raw: np.ndarray) -> int | None:
@@ -354,12 +362,20 @@ def takes_missed_flag(model: Any, base_size: int, n_options: int) -> bool:
     return int(model.observation_space.shape[0]) == base_size + n_options + 2
 
 
+#: What the learned high level does once the tree's last option has reached its
+#: termination (:class:`LearnedController`, ``high_level.after_last``).
+AFTER_LAST = ("decide", "stop", "hold")
+
+
 class LearnedController(_OptionSequence):
     """Asks a trained high-level policy for the next option whenever the current one ends.
 
-    With ``stop_after_last``, the sequence is over once the tree's last option has reached
-    its termination, as the chain's is (then it holds still): the policy decides only while
-    the task's last phase has not ended; without it, it decides until ``max_decisions``.
+    ``after_last`` says what happens once the tree's last option has reached its
+    termination: ``decide``: the policy decides on until ``max_decisions`` (its teacher
+    runs the last option again and again there); ``stop``: the sequence is over, as the
+    chain's is (it holds still, then is done); ``hold``: it holds still as the chain does
+    and, if the episode is still running after the hold (no goal), decides on. After a
+    last option that missed, the policy decides in every case.
     """
 
     name = "learned"
@@ -372,20 +388,24 @@ class LearnedController(_OptionSequence):
         mask_ratio: float,
         max_decisions: int,
         hold_after: int = 0,
-        stop_after_last: bool = False,
+        after_last: str = "decide",
     ) -> None:
         super().__init__(library, hold_after)
         self.model = model
         self.masking = masking
         self.mask_ratio = mask_ratio
         self.max_decisions = max_decisions
-        self.stop_after_last = stop_after_last
+        if after_last not in AFTER_LAST:
+            raise ValueError(f"after_last={after_last!r}: one of {', '.join(AFTER_LAST)}")
+        self.after_last = after_last
         self.decisions = 0
         self.last: int | None = None
+        self._held_once = False  # "hold": the hold after the last option is over
 
     def _restart(self) -> None:
         self.decisions = 0
         self.last = None
+        self._held_once = False
 
     def choose(self, obs: np.ndarray, raw: np.ndarray) -> int:
         library = self.runner.library
@@ -410,14 +430,18 @@ class LearnedController(_OptionSequence):
         return k
 
     def _last_phase_over(self) -> bool:
+        """The last option has just reached its termination and the rule says stop there."""
+        if self.after_last == "decide" or self._held_once:
+            return False
         links = self.runner.links
         last = len(self.runner.library) - 1
-        return (
-            self.stop_after_last
-            and bool(links)
-            and links[-1]["index"] == last
-            and bool(links[-1]["reached"])
-        )
+        return bool(links) and links[-1]["index"] == last and bool(links[-1]["reached"])
+
+    def _goes_on_after_hold(self) -> bool:
+        if self.after_last != "hold" or not self._last_phase_over():
+            return False
+        self._held_once = True  # once: from here on the policy decides until its limit
+        return self.decisions < self.max_decisions
 
 
 class SemiMdpEnv(gym.Env):

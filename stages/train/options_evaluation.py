@@ -176,7 +176,7 @@ def _learned_controller(cfg: OptionsTrainConfig, hierarchy: _Hierarchy, model: A
         hl.mask_ratio,
         hierarchy.max_decisions,
         hierarchy.hold,
-        stop_after_last=hl.stop_after_last,
+        after_last=hl.after_last,
     )
 
 

@@ -110,7 +110,7 @@ def load_option_controllers(
         ):
             masking = True  # trained before 2026-12-18, when masks were the default
         controllers["learned"] = LearnedController(
-            library, model, masking, hl.mask_ratio, max_decisions, hold, hl.stop_after_last
+            library, model, masking, hl.mask_ratio, max_decisions, hold, hl.after_last
         )
     if "ppo_policy" in artifacts:
         model = PPO.load(str(ctx.abs(artifacts["ppo_policy"])), device="cpu")

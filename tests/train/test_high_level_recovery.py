@@ -158,21 +158,80 @@ class LastOptionModel:
         return 2, None
 
 
-def test_a_learned_sequence_that_stops_after_the_last_option_ends_as_the_chains_does() -> None:
+def test_after_the_last_option_the_learned_sequence_decides_stops_or_holds() -> None:
     from stages.train.high_level import LearnedController
 
     library = Library(["A", "B", "C"])
     obs, raw = np.zeros(1), np.zeros(1)
 
-    def next_after(links: list[dict[str, Any]], stop: bool) -> int | None:
-        controller = LearnedController(library, LastOptionModel(), False, 2.0, 10,
-                                       stop_after_last=stop)  # fmt: skip
-        controller.runner.links = links
-        return controller._next_option(obs, raw)
+    def controller(after: str, links: list[dict[str, Any]]) -> LearnedController:
+        made = LearnedController(library, LastOptionModel(), False, 2.0, 10, hold_after=3,
+                                 after_last=after)  # fmt: skip
+        made.runner.links = links
+        return made
 
     reached_last = [link(0, "A", True), link(1, "B", True), link(2, "C", True)]
     missed_last = [*reached_last[:2], link(2, "C", False)]
-    assert next_after(reached_last, stop=True) is None  # the task's last phase is over
-    assert next_after(reached_last, stop=False) == 2  # it decides on: C again
-    assert next_after(missed_last, stop=True) == 2  # the last phase missed: the policy decides
-    assert next_after(reached_last[:2], stop=True) == 2  # not there yet
+    for after in ("stop", "hold"):
+        assert controller(after, reached_last)._next_option(obs, raw) is None  # it holds
+        assert controller(after, missed_last)._next_option(obs, raw) == 2  # the policy decides
+        assert controller(after, reached_last[:2])._next_option(obs, raw) == 2  # not there yet
+    assert controller("decide", reached_last)._next_option(obs, raw) == 2  # C again
+    # after the hold, with the episode still running: "stop" is done, "hold" decides on
+    stop, hold = controller("stop", reached_last), controller("hold", reached_last)
+    assert not stop._goes_on_after_hold()
+    assert hold._goes_on_after_hold() and hold._next_option(obs, raw) == 2
+    assert not hold._goes_on_after_hold()  # once: then it decides until its limit
+    with pytest.raises(ValueError, match="after_last='never': one of decide, stop, hold"):
+        controller("never", [])
+
+
+class OneStepLibrary(Library):
+    """Options that reach their termination on their first step, commanding all ones."""
+
+    def __init__(self, ids: list[str]) -> None:
+        super().__init__(ids)
+        for entry in self.entries:
+            entry.step_limit = 5  # type: ignore[attr-defined]
+
+    def start_run(self, k: int) -> None:
+        pass
+
+    def action(self, k: int, obs: np.ndarray, raw: np.ndarray | None = None) -> np.ndarray:
+        return np.ones(2, dtype=np.float32)
+
+    def run_reached(self, k: int, raw: np.ndarray, prev_raw: np.ndarray) -> bool:
+        return True
+
+    def run_stalled(self, k: int) -> bool:
+        return False
+
+
+class StillEnv:
+    """What a controller reads of the task env: raw features and the action space."""
+
+    action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+
+    class base:  # noqa: N801  (the env's attribute name)
+        @staticmethod
+        def raw_features() -> np.ndarray:
+            return np.zeros(1)
+
+
+@pytest.mark.parametrize(
+    ("after", "decisions", "holds"), [("decide", 10, 3), ("stop", 1, 3), ("hold", 10, 6)]
+)
+def test_a_learned_episode_holds_then_decides_on_only_with_hold(
+    after: str, decisions: int, holds: int
+) -> None:
+    from stages.train.high_level import LearnedController
+
+    controller = LearnedController(OneStepLibrary(["A", "B", "C"]), LastOptionModel(), False,
+                                   2.0, 10, hold_after=3, after_last=after)  # fmt: skip
+    env = StillEnv()
+    controller.reset(env)  # type: ignore[arg-type]
+    actions = []
+    while (action := controller.act(np.zeros(1), env)) is not None:  # type: ignore[arg-type]
+        actions.append(float(action[0]))
+    assert len(controller.links) == decisions  # C every time, reached at once
+    assert actions.count(0.0) == holds and actions.count(1.0) == decisions

@@ -134,7 +134,7 @@ def test_saved_agents_reevaluate_on_fresh_seeded_episodes(tmp_path: Path) -> Non
     assert metrics["settings"]["seed_offset"] == 9000
     env_config = evaluation_env(ctx, settings)
     learned = backend.load_controllers(ctx, env_config)["learned"]
-    assert learned.stop_after_last  # high_level.stop_after_last, true by default
+    assert learned.after_last == "hold"  # high_level.after_last's default
 
 
 @pytest.mark.slow
