@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from pipeline.store import LoadedManifest, load_manifest
 from pipeline.sweep import load_spec
 from stages.base import StageError
+from stages.evaluations import evaluations_at
 
 BOOTSTRAP_RESAMPLES = 10_000
 CONFIDENCE = 0.95
@@ -183,12 +184,7 @@ def metric_value(
         box = (
             obstacle_height if obstacle_height is not None else loaded.manifest.env.obstacle.height
         )
-        chosen = [
-            e
-            for e in (train.evaluations if train else [])
-            if abs(e.obstacle_height - box) < 1e-9
-            and (seed_offset is None or e.seed_offset == seed_offset)
-        ]
+        chosen = evaluations_at(list(train.evaluations) if train else [], box, seed_offset)
         if not chosen:
             return None, None
         evaluation = chosen[-1]

@@ -16,7 +16,7 @@ from typing import Any
 
 from pipeline.store import LoadedManifest
 from stages.base import StageError
-from stages.evaluations import EpisodeOutcome, Evaluation
+from stages.evaluations import EpisodeOutcome, Evaluation, evaluations_at
 
 
 def choose_evaluation(
@@ -43,12 +43,7 @@ def choose_evaluation(
         known = ", ".join(e.id for e in evaluations)
         raise StageError(f"{name}: no re-evaluation {evaluation_id!r} (there are {known})")
     box = obstacle_height if obstacle_height is not None else manifest.env.obstacle.height
-    chosen = [
-        e
-        for e in evaluations
-        if abs(e.obstacle_height - box) < 1e-9
-        and (seed_offset is None or e.seed_offset == seed_offset)
-    ]
+    chosen = evaluations_at(evaluations, box, seed_offset)
     if not chosen:
         known = ", ".join(
             f"{e.id} (from {e.seed_offset} at {e.obstacle_height:g} m)" for e in evaluations
@@ -101,7 +96,7 @@ def episode_rows(
 
 
 def missed_text(row: EpisodeRow) -> str:
-    """``3.2.2 (base_x > 19.13: 0.948 short), 3.2.3 stalled (...)``, or the bare count for an
+    """``3.2.2 (base_x > 19.13: 0.948 short); 3.2.3 stalled (...)``, or the bare count for an
     evaluation that did not record which options missed."""
     episode = row.episode
     if not episode.missed:

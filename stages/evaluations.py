@@ -208,3 +208,16 @@ class Evaluation(Payload):
 
 #: The fields of an Evaluation that say how it ran (what ``--json`` prints as settings).
 SETTINGS = {"id", "protocol", "protocol_digest", "episodes", "seed_offset", "obstacle_height"}
+
+
+def evaluations_at(
+    evaluations: list[Evaluation], obstacle_height: float, seed_offset: int | None = None
+) -> list[Evaluation]:
+    """The re-evaluations at that box height (and, when given, from that first episode
+    seed), in the order they ran: ``arter compare`` and ``arter episodes`` take the last."""
+    return [
+        e
+        for e in evaluations
+        if abs(e.obstacle_height - obstacle_height) < 1e-9
+        and (seed_offset is None or e.seed_offset == seed_offset)
+    ]

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pipeline.manifest import ManifestBase
+from stages.evaluations import evaluations_at
 from stages.types import SegmentNode
 
 Cell = str | int | float | bool | None
@@ -324,9 +325,7 @@ def failed_episodes(manifest: ManifestBase) -> Table | None:
 
     result = manifest.results.train
     box = manifest.env.obstacle.height
-    chosen = [
-        e for e in (result.evaluations if result else []) if abs(e.obstacle_height - box) < 1e-9
-    ]
+    chosen = evaluations_at(list(result.evaluations) if result else [], box)
     if not chosen:
         return None
     evaluation = chosen[-1]
