@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from pipeline.store import LoadedManifest, load_manifest
 from pipeline.sweep import load_spec
 from stages.base import StageError
-from stages.evaluations import evaluations_at
+from stages.evaluations import latest_evaluation
 
 BOOTSTRAP_RESAMPLES = 10_000
 CONFIDENCE = 0.95
@@ -184,10 +184,9 @@ def metric_value(
         box = (
             obstacle_height if obstacle_height is not None else loaded.manifest.env.obstacle.height
         )
-        chosen = evaluations_at(list(train.evaluations) if train else [], box, seed_offset)
-        if not chosen:
+        evaluation = latest_evaluation(train.evaluations if train else [], box, seed_offset)
+        if evaluation is None:
             return None, None
-        evaluation = chosen[-1]
         value = _lookup(evaluation.as_metrics(), metric)
         digest = f"{evaluation.protocol}@{evaluation.protocol_digest}"
     else:

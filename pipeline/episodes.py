@@ -16,7 +16,7 @@ from typing import Any
 
 from pipeline.store import LoadedManifest
 from stages.base import StageError
-from stages.evaluations import EpisodeOutcome, Evaluation, evaluations_at
+from stages.evaluations import EpisodeOutcome, Evaluation, latest_evaluation
 
 
 def choose_evaluation(
@@ -43,14 +43,14 @@ def choose_evaluation(
         known = ", ".join(e.id for e in evaluations)
         raise StageError(f"{name}: no re-evaluation {evaluation_id!r} (there are {known})")
     box = obstacle_height if obstacle_height is not None else manifest.env.obstacle.height
-    chosen = evaluations_at(evaluations, box, seed_offset)
-    if not chosen:
+    chosen = latest_evaluation(evaluations, box, seed_offset)
+    if chosen is None:
         known = ", ".join(
             f"{e.id} (from {e.seed_offset} at {e.obstacle_height:g} m)" for e in evaluations
         )
         wanted = f"at {box:g} m" + ("" if seed_offset is None else f" from seed {seed_offset}")
         raise StageError(f"{name}: no re-evaluation {wanted}; there are {known}")
-    return chosen[-1]
+    return chosen
 
 
 @dataclass

@@ -10,6 +10,7 @@ there" can be answered from the manifest alone.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from datetime import datetime
 from typing import Any
 
@@ -210,14 +211,15 @@ class Evaluation(Payload):
 SETTINGS = {"id", "protocol", "protocol_digest", "episodes", "seed_offset", "obstacle_height"}
 
 
-def evaluations_at(
-    evaluations: list[Evaluation], obstacle_height: float, seed_offset: int | None = None
-) -> list[Evaluation]:
-    """The re-evaluations at that box height (and, when given, from that first episode
-    seed), in the order they ran: ``arter compare`` and ``arter episodes`` take the last."""
-    return [
+def latest_evaluation(
+    evaluations: Sequence[Evaluation], obstacle_height: float, seed_offset: int | None = None
+) -> Evaluation | None:
+    """The latest re-evaluation at that box height (and, when given, from that first
+    episode seed), or None: what ``arter compare``, ``arter episodes`` and the report read."""
+    matching = [
         e
         for e in evaluations
         if abs(e.obstacle_height - obstacle_height) < 1e-9
         and (seed_offset is None or e.seed_offset == seed_offset)
     ]
+    return matching[-1] if matching else None

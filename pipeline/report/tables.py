@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pipeline.manifest import ManifestBase
-from stages.evaluations import evaluations_at
+from stages.evaluations import latest_evaluation
 from stages.types import SegmentNode
 
 Cell = str | int | float | bool | None
@@ -325,10 +325,9 @@ def failed_episodes(manifest: ManifestBase) -> Table | None:
 
     result = manifest.results.train
     box = manifest.env.obstacle.height
-    chosen = evaluations_at(list(result.evaluations) if result else [], box)
-    if not chosen:
+    evaluation = latest_evaluation(result.evaluations if result else [], box)
+    if evaluation is None:
         return None
-    evaluation = chosen[-1]
     rows: list[list[Cell]] = [
         [
             r.controller,
