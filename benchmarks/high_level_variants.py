@@ -74,8 +74,18 @@ VARIANTS = (
 )
 
 
+#: The learned variants by what their controller does after the tree's last option reached
+#: its termination (``high_level.after_last``); they share one trained policy per run.
+AFTER_LAST_OF = {
+    "learned_tuned": "decide",
+    "learned_tuned_stop": "stop",
+    "learned_tuned_hold": "hold",
+    "learned_recovery": "decide",
+}
+
+
 def _high_level_settings(variant: str, base: Any) -> Any:
-    if variant in ("learned_tuned", "learned_tuned_stop", "learned_tuned_hold", "learned_recovery"):
+    if variant in AFTER_LAST_OF:
         return base.model_copy(update={"masking": False})
     if variant == "learned_scratch":
         return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})
@@ -186,9 +196,7 @@ def evaluate_run(
             if variant == "learned_recovery":
                 controller = RecoveringLearned(*args, table=table)
             else:
-                after = {"learned_tuned_stop": "stop", "learned_tuned_hold": "hold"}.get(
-                    variant, "decide"
-                )
+                after = AFTER_LAST_OF.get(variant, "decide")
                 controller = LearnedController(*args, after_last=after)
         result = evaluate_controller(
             env_config, start, controller, evaluation, settings.seeds, None
