@@ -21,11 +21,14 @@ manifest's pinned protocol:
   last option too (``high_level.after_last: decide``, the train stage's way from the warm
   start until session 17);
 - ``learned_tuned_masked``: the same with the start-state masks;
-- ``learned_tuned_stop`` / ``learned_tuned_hold``: ``learned_tuned``'s policy (trained once,
-  shared), whose sequence ends, as the chain's does, once the tree's last option has
-  reached its termination (``after_last: stop``), or which holds still there as the chain
+- ``learned_tuned_stop`` / ``learned_tuned_hold``: the same, trained, selected and deployed
+  with a sequence that ends, as the chain's does, once the tree's last option has
+  reached its termination (``after_last: stop``), or that holds still there as the chain
   does and decides on only if the episode outlasts the hold (``after_last: hold``, the
-  default now);
+  default); their semi-MDP holds as their controller does (since session 18);
+- ``learned_hold_decide_trained``: the ``hold`` controller on ``learned_tuned``'s policy,
+  trained and selected in the semi-MDP that decides on after the last option (how the
+  train stage trained the ``hold`` default in session 17);
 - ``chain_recovery`` / ``learned_recovery``: the chain / ``learned_tuned`` with the recovery
   learned from replayed training episodes (:mod:`stages.train.high_level_recovery`:
   ``--recovery-episodes`` chain episodes on the run's own ``high_level_recovery`` seeds, at
@@ -69,24 +72,28 @@ VARIANTS = (
     "learned_tuned_masked",
     "learned_tuned_stop",
     "learned_tuned_hold",
+    "learned_hold_decide_trained",
     "chain_recovery",
     "learned_recovery",
 )
 
 
-#: The learned variants by what their controller does after the tree's last option reached
-#: its termination (``high_level.after_last``); they share one trained policy per run.
+#: The learned variants without masks by what happens after the tree's last option reached
+#: its termination (``high_level.after_last``): (in the semi-MDP it trains and is selected
+#: in, in its controller). Variants with the same training rule share one policy per run.
 AFTER_LAST_OF = {
-    "learned_tuned": "decide",
-    "learned_tuned_stop": "stop",
-    "learned_tuned_hold": "hold",
-    "learned_recovery": "decide",
+    "learned_tuned": ("decide", "decide"),
+    "learned_tuned_stop": ("stop", "stop"),
+    "learned_tuned_hold": ("hold", "hold"),
+    "learned_hold_decide_trained": ("decide", "hold"),
+    "learned_recovery": ("decide", "decide"),
 }
 
 
 def _high_level_settings(variant: str, base: Any) -> Any:
+    """The high level's settings a variant trains with (``after_last``: its semi-MDP's)."""
     if variant in AFTER_LAST_OF:
-        return base.model_copy(update={"masking": False})
+        return base.model_copy(update={"masking": False, "after_last": AFTER_LAST_OF[variant][0]})
     if variant == "learned_scratch":
         return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})
     if variant == "learned_clone":
@@ -94,7 +101,7 @@ def _high_level_settings(variant: str, base: Any) -> Any:
     return base.model_copy(update={"masking": True})
 
 
-def _train_learned(variant: str, run: dict[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+def _train_learned(variant: str, run: dict[str, Any], hold: int) -> tuple[Any, Any, dict[str, Any]]:
     """The variant's high-level model, its settings, and what training it cost."""
     from stages.train.high_level import SemiMdpEnv
     from stages.train.high_level_imitation import fit_high_level
@@ -106,7 +113,14 @@ def _train_learned(variant: str, run: dict[str, Any]) -> tuple[Any, Any, dict[st
     def semi(seed: int) -> SemiMdpEnv:
         task = StartStateEnv(run["env_config"], run["task_start"], noise, noise, seed=seed)
         return SemiMdpEnv(
-            task, run["library"], run["max_decisions"], hl.masking, hl.mask_ratio, run["max_steps"]
+            task,
+            run["library"],
+            run["max_decisions"],
+            hl.masking,
+            hl.mask_ratio,
+            run["max_steps"],
+            after_last=hl.after_last,
+            hold_after=hold,
         )
 
     fit = fit_high_level(hl, run["seeds"], semi)
@@ -190,13 +204,13 @@ def evaluate_run(
         else:
             key = _high_level_settings(variant, config.high_level).model_dump_json()
             if key not in trained:
-                trained[key] = _train_learned(variant, run)
+                trained[key] = _train_learned(variant, run, hold)
             model, hl, info = trained[key]
             args = (library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold)
             if variant == "learned_recovery":
                 controller = RecoveringLearned(*args, table=table)
             else:
-                after = AFTER_LAST_OF.get(variant, "decide")
+                after = AFTER_LAST_OF[variant][1] if variant in AFTER_LAST_OF else "decide"
                 controller = LearnedController(*args, after_last=after)
         result = evaluate_controller(
             env_config, start, controller, evaluation, settings.seeds, None

@@ -213,7 +213,8 @@ class HighLevelConfig(BaseModel):
         "the last option again and again there); stop: the sequence ends, as the chain's does; "
         "hold: it holds still as the chain does and decides on only if the episode still runs "
         "after the hold (no goal). After a last option that missed, the policy decides in "
-        "every case (README, 'Where there is room').",
+        "every case. Its semi-MDP follows the same rule, so it trains and is selected as it "
+        "is deployed (README, 'Where there is room').",
     )
 
 

@@ -450,6 +450,12 @@ class SemiMdpEnv(gym.Env):
     Reward is the base env's task reward (source report §6.1.3) summed over the option's
     steps; the episode ends when the base env ends (goal, fall, collision) or after
     ``max_decisions`` options. ``action_masks()`` serves sb3-contrib's MaskablePPO.
+
+    ``after_last`` and ``hold_after`` make the episode end as the deployed
+    :class:`LearnedController`'s does: once the tree's last option has reached its
+    termination, ``stop`` and ``hold`` stand still for ``hold_after`` steps within that
+    decision (where the goal's hold time is met); then ``stop`` ends the episode and ``hold``
+    decides on (and never holds again). ``decide`` has no hold: the policy decides on.
     """
 
     def __init__(
@@ -461,7 +467,13 @@ class SemiMdpEnv(gym.Env):
         mask_ratio: float = 2.0,
         max_steps: int | None = None,
         missed_flag: bool = True,
+        after_last: str = "decide",
+        hold_after: int = 0,
     ) -> None:
+        if after_last not in AFTER_LAST:
+            raise ValueError(f"after_last={after_last!r}: one of {', '.join(AFTER_LAST)}")
+        self.after_last = after_last
+        self.hold_after = hold_after
         self.task_env = task_env
         self.missed_flag = missed_flag
         self.library = library
@@ -479,6 +491,7 @@ class SemiMdpEnv(gym.Env):
         self._last: int | None = None
         self._decisions = 0
         self._episode_steps = 0
+        self._held_once = False
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -486,6 +499,7 @@ class SemiMdpEnv(gym.Env):
         self._last = None
         self._decisions = 0
         self._episode_steps = 0
+        self._held_once = False
         missed = False if self.missed_flag else None
         return high_level_observation(self._obs, None, len(self.library), missed), info
 
@@ -519,17 +533,32 @@ class SemiMdpEnv(gym.Env):
             if self.library.run_stalled(k):
                 break
             prev_raw = raw
+        option_steps = steps
+        stops_here = False
+        if reached and not (terminated or truncated) and self._holds_after(k):
+            self._held_once = True  # once, as the controller does: then it decides on
+            stops_here = self.after_last == "stop"
+            hold = np.zeros(self.task_env.action_space.shape, dtype=np.float32)
+            for _ in range(self.hold_after):
+                obs, reward, terminated, truncated, info = self.task_env.step(hold)
+                steps += 1
+                total += float(reward)
+                if terminated or truncated:
+                    break
         self.env_steps += steps
         self._episode_steps += steps
         self._obs, self._last = obs, k
         self._decisions += 1
         if self.max_steps is not None and self._episode_steps >= self.max_steps:
             truncated = True
+        if stops_here and not terminated:
+            truncated = True
         if not terminated and self._decisions >= self.max_decisions:
             truncated = True
         info = dict(info)
         info["is_success"] = termination_reason(info) in GOAL_REASONS
-        info["option_steps"] = steps
+        info["option_steps"] = option_steps
+        info["held_steps"] = steps - option_steps
         info["option_reached"] = reached
         missed = (not reached) if self.missed_flag else None
         return (
@@ -539,6 +568,12 @@ class SemiMdpEnv(gym.Env):
             bool(truncated),
             info,
         )
+
+    def _holds_after(self, k: int) -> bool:
+        """Whether the deployed controller would hold after option ``k`` reached its
+        termination: the tree's last option, under ``stop`` or ``hold``, the first time."""
+        last = len(self.library) - 1
+        return k == last and self.after_last != "decide" and not self._held_once
 
 
 def train_high_level(

@@ -193,6 +193,8 @@ def _semi_mdp(job: TailJob, cfg: OptionsTrainConfig, hierarchy: _Hierarchy, env_
         hl.masking,
         hl.mask_ratio,
         hierarchy.max_steps,
+        after_last=hl.after_last,  # it trains and is selected as it will be deployed
+        hold_after=hierarchy.hold,
     )
 
 

@@ -235,3 +235,57 @@ def test_a_learned_episode_holds_then_decides_on_only_with_hold(
         actions.append(float(action[0]))
     assert len(controller.links) == decisions  # C every time, reached at once
     assert actions.count(0.0) == holds and actions.count(1.0) == decisions
+
+
+class StandStillGoalEnv(gym.Env):
+    """A task env whose goal is standing still for two steps in a row (every step earns 1)."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), dtype=np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+    base = StillEnv.base
+
+    def __init__(self, goal: bool = True) -> None:
+        self.goal, self.still, self.steps = goal, 0, 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self.still = self.steps = 0
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action: np.ndarray):
+        self.steps += 1
+        self.still = self.still + 1 if not np.any(action) else 0
+        done = self.goal and self.still >= 2
+        return np.zeros(1, dtype=np.float32), 1.0, done, False, {"reason": "goal"} if done else {}
+
+
+@pytest.mark.parametrize(
+    ("after", "goal", "decisions", "held", "success"),
+    [
+        ("decide", True, 4, 0, False),  # C again and again: never still, no goal
+        ("stop", True, 3, 2, True),  # A, B, C, then the hold meets the goal
+        ("hold", True, 3, 2, True),
+        ("stop", False, 3, 3, False),  # no goal: the hold ends the episode
+        ("hold", False, 4, 3, False),  # no goal: it holds once, then decides on
+    ],
+)
+def test_the_semi_mdp_ends_its_episodes_as_the_deployed_controller_does(
+    after: str, goal: bool, decisions: int, held: int, success: bool
+) -> None:
+    from stages.train.high_level import SemiMdpEnv
+
+    semi = SemiMdpEnv(StandStillGoalEnv(goal), OneStepLibrary(["A", "B", "C"]), max_decisions=4,  # type: ignore[arg-type]
+                      masking=False, after_last=after, hold_after=3)  # fmt: skip
+    semi.reset(seed=0)
+    order, holds, total, done, info = [], 0, 0.0, False, {}
+    while not done:
+        k = min(len(order), 2)  # the demo order: A, B, C, then C again
+        _, reward, terminated, truncated, info = semi.step(k)
+        order.append(k)
+        holds += info["held_steps"]
+        total += reward
+        done = terminated or truncated
+    assert len(order) == decisions and holds == held and info["is_success"] is success
+    assert total == decisions + held  # the hold's steps earn the task reward too
+    assert semi.env_steps == decisions + held
+    with pytest.raises(ValueError, match="after_last='never'"):
+        SemiMdpEnv(StandStillGoalEnv(), OneStepLibrary(["A"]), 2, after_last="never")  # type: ignore[arg-type]
