@@ -29,8 +29,9 @@ manifest's pinned protocol:
 - ``learned_hold_decide_trained``: the ``hold`` controller on ``learned_tuned``'s policy,
   trained and selected in the semi-MDP that decides on after the last option (how the
   train stage trained the ``hold`` default in session 17);
-- ``chain_recovery`` / ``learned_recovery``: the chain / ``learned_tuned`` with the recovery
-  learned from replayed training episodes (:mod:`stages.train.high_level_recovery`:
+- ``chain_recovery`` / ``learned_recovery`` / ``learned_recovery_hold``: the chain /
+  ``learned_tuned`` / ``learned_tuned_hold`` with the recovery learned from replayed training
+  episodes (:mod:`stages.train.high_level_recovery`:
   ``--recovery-episodes`` chain episodes on the run's own ``high_level_recovery`` seeds, at
   most ``--recovery-replays`` replays), trained once per run and shared by both.
 
@@ -75,6 +76,7 @@ VARIANTS = (
     "learned_hold_decide_trained",
     "chain_recovery",
     "learned_recovery",
+    "learned_recovery_hold",
 )
 
 
@@ -87,6 +89,7 @@ AFTER_LAST_OF = {
     "learned_tuned_hold": ("hold", "hold"),
     "learned_hold_decide_trained": ("decide", "hold"),
     "learned_recovery": ("decide", "decide"),
+    "learned_recovery_hold": ("hold", "hold"),
 }
 
 
@@ -193,7 +196,7 @@ def evaluate_run(
     for variant in variants:
         started = time.perf_counter()
         info: dict[str, Any] = {}
-        if variant.endswith("_recovery") and table is None:
+        if "_recovery" in variant and table is None:
             table = _learn_recovery(run, hold, recovery)
             out["recovery"] = table.as_dict()
             out["recovery_seconds"] = round(time.perf_counter() - started, 1)
@@ -207,10 +210,10 @@ def evaluate_run(
                 trained[key] = _train_learned(variant, run, hold)
             model, hl, info = trained[key]
             args = (library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold)
-            if variant == "learned_recovery":
-                controller = RecoveringLearned(*args, table=table)
+            after = AFTER_LAST_OF[variant][1] if variant in AFTER_LAST_OF else "decide"
+            if "_recovery" in variant:
+                controller = RecoveringLearned(*args, table=table, after_last=after)
             else:
-                after = AFTER_LAST_OF[variant][1] if variant in AFTER_LAST_OF else "decide"
                 controller = LearnedController(*args, after_last=after)
         result = evaluate_controller(
             env_config, start, controller, evaluation, settings.seeds, None
