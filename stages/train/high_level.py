@@ -455,7 +455,9 @@ class SemiMdpEnv(gym.Env):
     :class:`LearnedController`'s does: once the tree's last option has reached its
     termination, ``stop`` and ``hold`` stand still for ``hold_after`` steps within that
     decision (where the goal's hold time is met); then ``stop`` ends the episode and ``hold``
-    decides on (and never holds again). ``decide`` has no hold: the policy decides on.
+    decides on (and never holds again); ``decide`` decides on. The decision that spends the
+    last of ``max_decisions`` stands still too, as the controller does once it may not
+    decide again.
     """
 
     def __init__(
@@ -535,16 +537,22 @@ class SemiMdpEnv(gym.Env):
             prev_raw = raw
         option_steps = steps
         stops_here = False
-        if reached and not (terminated or truncated) and self._holds_after(k):
-            self._held_once = True  # once, as the controller does: then it decides on
-            stops_here = self.after_last == "stop"
-            hold = np.zeros(self.task_env.action_space.shape, dtype=np.float32)
-            for _ in range(self.hold_after):
-                obs, reward, terminated, truncated, info = self.task_env.step(hold)
-                steps += 1
-                total += float(reward)
-                if terminated or truncated:
-                    break
+        if not (terminated or truncated):
+            pauses = reached and self._holds_after(k)
+            if pauses:
+                self._held_once = True  # once, as the controller does: then it decides on
+                stops_here = self.after_last == "stop"
+            if pauses or self._decisions + 1 >= self.max_decisions:
+                # the controller stands still here: after the last option (stop, hold) or
+                # once its decisions are spent (its sequence is over)
+                for _ in range(self.hold_after):
+                    obs, reward, terminated, truncated, info = self.task_env.step(
+                        np.zeros(self.task_env.action_space.shape, dtype=np.float32)
+                    )
+                    steps += 1
+                    total += float(reward)
+                    if terminated or truncated:
+                        break
         self.env_steps += steps
         self._episode_steps += steps
         self._obs, self._last = obs, k

@@ -261,11 +261,12 @@ class StandStillGoalEnv(gym.Env):
 @pytest.mark.parametrize(
     ("after", "goal", "decisions", "held", "success"),
     [
-        ("decide", True, 4, 0, False),  # C again and again: never still, no goal
+        ("decide", True, 4, 2, True),  # C again until the last decision, then the hold
         ("stop", True, 3, 2, True),  # A, B, C, then the hold meets the goal
         ("hold", True, 3, 2, True),
-        ("stop", False, 3, 3, False),  # no goal: the hold ends the episode
-        ("hold", False, 4, 3, False),  # no goal: it holds once, then decides on
+        ("decide", False, 4, 3, False),  # no goal: one hold, after the last decision
+        ("stop", False, 3, 3, False),  # the hold ends the episode
+        ("hold", False, 4, 6, False),  # it holds, decides on, and holds after its last
     ],
 )
 def test_the_semi_mdp_ends_its_episodes_as_the_deployed_controller_does(
