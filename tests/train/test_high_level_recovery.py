@@ -290,3 +290,19 @@ def test_the_semi_mdp_ends_its_episodes_as_the_deployed_controller_does(
     assert semi.env_steps == decisions + held
     with pytest.raises(ValueError, match="after_last='never'"):
         SemiMdpEnv(StandStillGoalEnv(), OneStepLibrary(["A"]), 2, after_last="never")  # type: ignore[arg-type]
+
+
+def test_each_learned_benchmark_variant_trains_under_the_rule_it_is_named_for() -> None:
+    from benchmarks.high_level_variants import AFTER_LAST_OF, VARIANTS, _high_level_settings
+    from stages.train.config import HighLevelConfig
+
+    base = HighLevelConfig(after_last="stop", masking=True)
+    assert set(AFTER_LAST_OF) <= set(VARIANTS)
+    trained = {v: _high_level_settings(v, base) for v in AFTER_LAST_OF}
+    assert trained["learned_tuned_hold"].after_last == "hold"
+    assert trained["learned_tuned_stop"].after_last == "stop"
+    # session 17's way: the hold controller on the policy trained in the deciding semi-MDP
+    assert AFTER_LAST_OF["learned_hold_decide_trained"] == ("decide", "hold")
+    assert trained["learned_hold_decide_trained"] == trained["learned_tuned"]  # one training
+    assert trained["learned_recovery_hold"] == trained["learned_tuned_hold"]
+    assert not any(settings.masking for settings in trained.values())
