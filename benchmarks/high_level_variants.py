@@ -94,9 +94,11 @@ AFTER_LAST_OF = {
 
 
 def _high_level_settings(variant: str, base: Any) -> Any:
-    """The high level's settings a variant trains with (``after_last``: its semi-MDP's)."""
+    """The high level's settings a variant trains with (``after_last``: its semi-MDP's; the
+    variants not in :data:`AFTER_LAST_OF` train and decide as before the rule existed)."""
     if variant in AFTER_LAST_OF:
         return base.model_copy(update={"masking": False, "after_last": AFTER_LAST_OF[variant][0]})
+    base = base.model_copy(update={"after_last": "decide"})
     if variant == "learned_scratch":
         return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})
     if variant == "learned_clone":
@@ -210,7 +212,7 @@ def evaluate_run(
                 trained[key] = _train_learned(variant, run, hold)
             model, hl, info = trained[key]
             args = (library, model, hl.masking, hl.mask_ratio, run["max_decisions"], hold)
-            after = AFTER_LAST_OF[variant][1] if variant in AFTER_LAST_OF else "decide"
+            after = AFTER_LAST_OF[variant][1] if variant in AFTER_LAST_OF else hl.after_last
             if "_recovery" in variant:
                 controller = RecoveringLearned(*args, table=table, after_last=after)
             else:
