@@ -26,6 +26,8 @@ manifest's pinned protocol:
   reached its termination (``after_last: stop``), or that holds still there as the chain
   does and decides on only if the episode outlasts the hold (``after_last: hold``, the
   default); their semi-MDP holds as their controller does (since session 18);
+- ``learned_clone_hold``: the warm start alone (no PPO decisions), trained and deployed with
+  ``after_last: hold``: what the hold-trained policy is before fine-tuning;
 - ``learned_hold_decide_trained``: the ``hold`` controller on ``learned_tuned``'s policy,
   trained and selected in the semi-MDP that decides on after the last option (how the
   train stage trained the ``hold`` default in session 17);
@@ -74,6 +76,7 @@ VARIANTS = (
     "learned_tuned_stop",
     "learned_tuned_hold",
     "learned_hold_decide_trained",
+    "learned_clone_hold",
     "chain_recovery",
     "learned_recovery",
     "learned_recovery_hold",
@@ -88,6 +91,7 @@ AFTER_LAST_OF = {
     "learned_tuned_stop": ("stop", "stop"),
     "learned_tuned_hold": ("hold", "hold"),
     "learned_hold_decide_trained": ("decide", "hold"),
+    "learned_clone_hold": ("hold", "hold"),
     "learned_recovery": ("decide", "decide"),
     "learned_recovery_hold": ("hold", "hold"),
 }
@@ -97,7 +101,10 @@ def _high_level_settings(variant: str, base: Any) -> Any:
     """The high level's settings a variant trains with (``after_last``: its semi-MDP's; the
     variants not in :data:`AFTER_LAST_OF` train and decide as before the rule existed)."""
     if variant in AFTER_LAST_OF:
-        return base.model_copy(update={"masking": False, "after_last": AFTER_LAST_OF[variant][0]})
+        update: dict[str, Any] = {"masking": False, "after_last": AFTER_LAST_OF[variant][0]}
+        if variant == "learned_clone_hold":
+            update["decisions"] = 0
+        return base.model_copy(update=update)
     base = base.model_copy(update={"after_last": "decide"})
     if variant == "learned_scratch":
         return base.model_copy(update={"imitation_episodes": 0, "selection_episodes": 0})

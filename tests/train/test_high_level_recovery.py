@@ -305,6 +305,9 @@ def test_each_learned_benchmark_variant_trains_under_the_rule_it_is_named_for() 
     assert AFTER_LAST_OF["learned_hold_decide_trained"] == ("decide", "hold")
     assert trained["learned_hold_decide_trained"] == trained["learned_tuned"]  # one training
     assert trained["learned_recovery_hold"] == trained["learned_tuned_hold"]
+    clone = trained["learned_clone_hold"]  # the hold-trained warm start before fine-tuning
+    assert clone.decisions == 0 and clone.after_last == "hold"
+    assert trained["learned_tuned_hold"].decisions == base.decisions > 0
     assert not any(settings.masking for settings in trained.values())
     for older in ("learned_scratch", "learned_clone", "learned_tuned_masked"):  # as before
         assert _high_level_settings(older, base).after_last == "decide"
