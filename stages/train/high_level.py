@@ -367,6 +367,13 @@ def takes_missed_flag(model: Any, base_size: int, n_options: int) -> bool:
 AFTER_LAST = ("decide", "stop", "hold")
 
 
+def checked_after_last(after_last: str) -> str:
+    """``after_last`` if it names a rule of :data:`AFTER_LAST`; a ValueError otherwise."""
+    if after_last not in AFTER_LAST:
+        raise ValueError(f"after_last={after_last!r}: one of {', '.join(AFTER_LAST)}")
+    return after_last
+
+
 class LearnedController(_OptionSequence):
     """Asks a trained high-level policy for the next option whenever the current one ends.
 
@@ -395,9 +402,7 @@ class LearnedController(_OptionSequence):
         self.masking = masking
         self.mask_ratio = mask_ratio
         self.max_decisions = max_decisions
-        if after_last not in AFTER_LAST:
-            raise ValueError(f"after_last={after_last!r}: one of {', '.join(AFTER_LAST)}")
-        self.after_last = after_last
+        self.after_last = checked_after_last(after_last)
         self.decisions = 0
         self.last: int | None = None
         self._held_once = False  # "hold": the hold after the last option is over
@@ -472,9 +477,7 @@ class SemiMdpEnv(gym.Env):
         after_last: str = "decide",
         hold_after: int = 0,
     ) -> None:
-        if after_last not in AFTER_LAST:
-            raise ValueError(f"after_last={after_last!r}: one of {', '.join(AFTER_LAST)}")
-        self.after_last = after_last
+        self.after_last = checked_after_last(after_last)
         self.hold_after = hold_after
         self.task_env = task_env
         self.missed_flag = missed_flag
