@@ -28,6 +28,10 @@ manifest's pinned protocol:
   default); their semi-MDP holds as their controller does (since session 18);
 - ``learned_clone_hold``: the warm start alone (no PPO decisions), trained and deployed with
   ``after_last: hold``: what the hold-trained policy is before fine-tuning;
+- ``learned_dagger_hold`` / ``learned_dagger_clone_hold``: ``learned_tuned_hold`` /
+  ``learned_clone_hold`` with a DAgger round (``high_level.imitation_rounds: 2``): the demo
+  order acts in 8 of the 16 warm-start episodes, the clone (sampling) in the other 8, and
+  every state either visits is labelled with the demo order's choice;
 - ``learned_hold_decide_trained``: the ``hold`` controller on ``learned_tuned``'s policy,
   trained and selected in the semi-MDP that decides on after the last option (how the
   train stage trained the ``hold`` default in session 17);
@@ -77,6 +81,8 @@ VARIANTS = (
     "learned_tuned_hold",
     "learned_hold_decide_trained",
     "learned_clone_hold",
+    "learned_dagger_hold",
+    "learned_dagger_clone_hold",
     "chain_recovery",
     "learned_recovery",
     "learned_recovery_hold",
@@ -92,8 +98,20 @@ AFTER_LAST_OF = {
     "learned_tuned_hold": ("hold", "hold"),
     "learned_hold_decide_trained": ("decide", "hold"),
     "learned_clone_hold": ("hold", "hold"),
+    "learned_dagger_hold": ("hold", "hold"),
+    "learned_dagger_clone_hold": ("hold", "hold"),
     "learned_recovery": ("decide", "decide"),
     "learned_recovery_hold": ("hold", "hold"),
+}
+
+
+#: What else a variant of :data:`AFTER_LAST_OF` changes in the high level's settings: the
+#: clones train no PPO decisions, the DAgger variants split the 16 warm-start episodes into
+#: the demo order's 8 and the clone's own 8, relabelled (``imitation_rounds``).
+_SETTINGS_OF: dict[str, dict[str, Any]] = {
+    "learned_clone_hold": {"decisions": 0},
+    "learned_dagger_hold": {"imitation_rounds": 2},
+    "learned_dagger_clone_hold": {"imitation_rounds": 2, "decisions": 0},
 }
 
 
@@ -102,8 +120,7 @@ def _high_level_settings(variant: str, base: Any) -> Any:
     variants not in :data:`AFTER_LAST_OF` train and decide as before the rule existed)."""
     if variant in AFTER_LAST_OF:
         update: dict[str, Any] = {"masking": False, "after_last": AFTER_LAST_OF[variant][0]}
-        if variant == "learned_clone_hold":
-            update["decisions"] = 0
+        update.update(_SETTINGS_OF.get(variant, {}))
         return base.model_copy(update=update)
     base = base.model_copy(update={"after_last": "decide"})
     if variant == "learned_scratch":

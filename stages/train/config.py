@@ -180,6 +180,15 @@ class HighLevelConfig(BaseModel):
         description="Warm start: episodes of the demonstration's option order (the chain) "
         "cloned into the policy before PPO; 0 = start from a uniform policy.",
     )
+    imitation_rounds: int = Field(
+        1,
+        ge=1,
+        description="DAgger: the imitation episodes split over this many rounds. In the first "
+        "the demo order acts; in each later one the clone so far acts (sampling its option "
+        "distribution), every state it reaches is labelled with the demo order's choice there, "
+        "and the policy is cloned again on all rounds' decisions. 1 = plain cloning; same "
+        "episodes (env steps) either way.",
+    )
     imitation_epochs: int = Field(200, ge=1, description="Epochs of cloning the teacher.")
     imitation_learning_rate: float = Field(1e-3, gt=0)
     selection_episodes: int = Field(
@@ -216,6 +225,15 @@ class HighLevelConfig(BaseModel):
         "every case. Its semi-MDP follows the same rule, so it trains and is selected as it "
         "is deployed (README, 'Where there is room').",
     )
+
+    @model_validator(mode="after")
+    def _rounds_have_episodes(self) -> HighLevelConfig:
+        if self.imitation_episodes and self.imitation_rounds > self.imitation_episodes:
+            raise ValueError(
+                f"imitation_rounds={self.imitation_rounds} is more than imitation_episodes="
+                f"{self.imitation_episodes}: every round needs an episode"
+            )
+        return self
 
 
 class BaselineConfig(BaseModel):

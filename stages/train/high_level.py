@@ -587,23 +587,14 @@ class SemiMdpEnv(gym.Env):
         return k == last and self.after_last != "decide" and not self._held_once
 
 
-def train_high_level(
-    env: SemiMdpEnv,
-    config: Any,
-    seed: int,
-    tensorboard_dir: str | None = None,
-    teacher: Any = None,
-) -> tuple[Any, list[dict[str, float]], dict[str, Any] | None]:
-    """MaskablePPO (sb3-contrib) on the semi-MDP, warm-started by cloning ``teacher`` (a
-    :class:`~stages.train.high_level_imitation.TeacherData`) when given; returns (model,
-    curve rows, the cloned policy's weights before fine-tuning or None)."""
-    import copy
-
+def new_high_level_model(
+    env: SemiMdpEnv, config: Any, seed: int, tensorboard_dir: str | None = None
+) -> Any:
+    """A MaskablePPO (sb3-contrib) policy over ``env``'s options, untrained."""
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.monitor import Monitor
 
-    from stages.train.high_level_imitation import clone_teacher
-    from stages.train.sb3_utils import CurveRecorder, silence_logger
+    from stages.train.sb3_utils import silence_logger
 
     monitored = Monitor(env, info_keywords=("is_success",))
     model = MaskablePPO(
@@ -621,18 +612,37 @@ def train_high_level(
         tensorboard_log=tensorboard_dir,
     )
     silence_logger(model, tensorboard_dir)
-    cloned = None
-    if teacher is not None:
-        clone_teacher(
-            model,
-            teacher,
-            epochs=config.imitation_epochs,
-            batch_size=config.batch_size,
-            learning_rate=config.imitation_learning_rate,
-            seed=seed,
-        )
-        cloned = copy.deepcopy(model.policy.state_dict())
+    return model
+
+
+def fine_tune(model: Any, config: Any) -> list[dict[str, float]]:
+    """PPO on the task reward for ``config.decisions`` decisions; the curve's rows."""
+    from stages.train.sb3_utils import CurveRecorder
+
     curve = CurveRecorder()
     if config.decisions > 0:
         model.learn(total_timesteps=config.decisions, callback=curve, tb_log_name="high_level")
-    return model, curve.rows, cloned
+    return curve.rows
+
+
+def train_high_level(
+    env: SemiMdpEnv,
+    config: Any,
+    seed: int,
+    tensorboard_dir: str | None = None,
+    teacher: Any = None,
+) -> tuple[Any, list[dict[str, float]], dict[str, Any] | None]:
+    """MaskablePPO on the semi-MDP, warm-started by cloning ``teacher`` (a
+    :class:`~stages.train.high_level_imitation.TeacherData`) when given; returns (model,
+    curve rows, the cloned policy's weights before fine-tuning or None). The train stage's
+    way, with DAgger rounds, is :func:`~stages.train.high_level_imitation.fit_high_level`."""
+    import copy
+
+    from stages.train.high_level_imitation import clone_into
+
+    model = new_high_level_model(env, config, seed, tensorboard_dir)
+    cloned = None
+    if teacher is not None:
+        clone_into(model, teacher, config, seed)
+        cloned = copy.deepcopy(model.policy.state_dict())
+    return model, fine_tune(model, config), cloned

@@ -3,7 +3,11 @@
 Owns: rolling out the demonstration's option order (the tree's order: after option k comes
 k + 1) as a teacher in the semi-MDP, cloning it into the MaskablePPO policy (cross-entropy on
 the unmasked option distribution, then the critic fitted to the teacher's discounted
-returns, so that PPO's first updates start from sensible advantages), the selection that
+returns, so that PPO's first updates start from sensible advantages), the DAgger rounds
+(Ross et al. 2011: the clone so far acts, sampling its own option distribution, and every
+state it reaches is labelled with the teacher's choice there, so that the clone also learns
+the order in states the teacher never visits, such as after two missed terminations in a
+row), the selection that
 keeps the fine-tuned policy only when it does at least as well as the cloned one on its own
 seeded episodes, and :func:`fit_high_level`, which does all three. Without the warm start the
 high level starts from a uniform policy over 28 options and, on 256 decisions, learned
@@ -28,7 +32,8 @@ def demo_order(last: int | None, n_options: int) -> int:
 
 @dataclass
 class TeacherData:
-    """Decisions of the teacher: high-level observations, options, masks, returns-to-go."""
+    """Decisions labelled by the teacher: high-level observations, the teacher's options
+    there, masks, returns-to-go of the episode as it was acted."""
 
     observations: np.ndarray
     actions: np.ndarray
@@ -37,17 +42,39 @@ class TeacherData:
     goals: int
     episodes: int
     masked: int  # teacher decisions the masks forbade (taken, not cloned)
+    off_order: int = 0  # decisions where the actor (a DAgger round's clone) chose otherwise
+
+    def joined(self, other: TeacherData) -> TeacherData:
+        """Both sets of decisions (DAgger aggregates every round's)."""
+        return TeacherData(
+            observations=np.concatenate([self.observations, other.observations]),
+            actions=np.concatenate([self.actions, other.actions]),
+            masks=np.concatenate([self.masks, other.masks]),
+            returns=np.concatenate([self.returns, other.returns]),
+            goals=self.goals + other.goals,
+            episodes=self.episodes + other.episodes,
+            masked=self.masked + other.masked,
+            off_order=self.off_order + other.off_order,
+        )
 
 
-def teacher_rollouts(semi: Any, seeds: list[int], gamma: float) -> TeacherData:
+#: Who chooses the option that runs in a rollout: (high-level observation, mask) -> option.
+Actor = Callable[[np.ndarray, np.ndarray], int]
+
+
+def teacher_rollouts(
+    semi: Any, seeds: list[int], gamma: float, actor: Actor | None = None
+) -> TeacherData:
     """Run the demo order in ``semi`` (a SemiMdpEnv) once per seed; its decisions.
 
     Every decision is kept, also those whose option the mask forbids (the chain takes
     them; ``masked`` counts them): the clone learns the order itself, and the masks act
-    only when it decides.
+    only when it decides. With ``actor`` (a DAgger round) the actor's options run, and each
+    decision is labelled with the teacher's choice after the option the actor ran last;
+    ``goals`` are then the actor's.
     """
     obs_rows, actions, masks, returns = [], [], [], []
-    goals = masked = 0
+    goals = masked = off_order = 0
     n = len(semi.library)
     for seed in seeds:
         obs, _ = semi.reset(seed=int(seed))
@@ -57,8 +84,10 @@ def teacher_rollouts(semi: Any, seeds: list[int], gamma: float) -> TeacherData:
         done, info = False, {}
         while not done:
             mask = semi.action_masks()
-            k = demo_order(last, n)
-            decisions.append((obs, k, mask))
+            label = demo_order(last, n)
+            k = label if actor is None else actor(obs, mask)
+            off_order += int(k != label)
+            decisions.append((obs, label, mask))
             obs, reward, terminated, truncated, info = semi.step(k)
             rewards.append(float(reward))
             last, done = k, terminated or truncated
@@ -81,7 +110,75 @@ def teacher_rollouts(semi: Any, seeds: list[int], gamma: float) -> TeacherData:
         goals=goals,
         episodes=len(seeds),
         masked=masked,
+        off_order=off_order,
     )
+
+
+def sampling_actor(model: Any, rng: np.random.Generator) -> Actor:
+    """A DAgger round's actor: samples ``model``'s option distribution (within the mask)
+    with its own generator, so that the round visits the states near the clone's choices
+    and is the same on every machine whatever else drew from torch's generator."""
+    import torch
+
+    policy = model.policy
+
+    def choose(obs: np.ndarray, mask: np.ndarray) -> int:
+        with torch.no_grad():
+            batch = torch.as_tensor(np.asarray(obs, dtype=np.float32)[None], device=policy.device)
+            probs = policy.get_distribution(batch).distribution.probs[0].cpu().numpy()
+        allowed = np.where(mask, probs.astype(np.float64), 0.0)
+        if allowed.sum() <= 0.0:
+            allowed = mask.astype(np.float64)
+        return int(rng.choice(len(allowed), p=allowed / allowed.sum()))
+
+    return choose
+
+
+def imitation_rounds(episodes: list[int], rounds: int) -> list[list[int]]:
+    """The warm start's episodes split over its rounds, in order (the first ones the
+    teacher's), as evenly as they go; every round gets at least one."""
+    if not 1 <= rounds <= max(len(episodes), 1):
+        raise ValueError(f"{rounds} imitation rounds for {len(episodes)} episodes")
+    sizes = [len(episodes) // rounds + int(r < len(episodes) % rounds) for r in range(rounds)]
+    starts = np.cumsum([0, *sizes])
+    return [episodes[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True)]
+
+
+def clone_into(model: Any, data: TeacherData, config: Any, seed: int) -> float:
+    """:func:`clone_teacher` with the high level's settings (``config.imitation_*``)."""
+    return clone_teacher(
+        model,
+        data,
+        epochs=config.imitation_epochs,
+        batch_size=config.batch_size,
+        learning_rate=config.imitation_learning_rate,
+        seed=seed,
+    )
+
+
+def imitate(
+    model: Any, semi: Any, rounds: list[list[int]], config: Any, seed: int
+) -> tuple[TeacherData, list[str]]:
+    """The warm start: the teacher's episodes (``rounds[0]``) cloned into ``model``, then per
+    DAgger round the clone's own episodes, relabelled, added to everything so far and cloned
+    again; the decisions cloned last and what each round did."""
+    data = teacher_rollouts(semi, rounds[0], config.gamma)
+    notes = [
+        f"the demo order reached the goal in {data.goals}/{data.episodes} warm-start "
+        f"episodes ({len(data.actions)} decisions cloned, {data.masked} masked)"
+    ]
+    clone_into(model, data, config, seed)
+    for r, episodes in enumerate(rounds[1:], start=1):
+        actor = sampling_actor(model, np.random.default_rng([seed, r]))
+        acted = teacher_rollouts(semi, episodes, config.gamma, actor)
+        data = data.joined(acted)
+        clone_into(model, data, config, seed + r)
+        notes.append(
+            f"DAgger round {r}: the clone reached the goal in {acted.goals}/{acted.episodes} "
+            f"episodes and chose off the demo order in {acted.off_order} of "
+            f"{len(acted.actions)} decisions (all relabelled; {len(data.actions)} cloned)"
+        )
+    return data, notes
 
 
 def clone_teacher(
@@ -188,8 +285,9 @@ def fit_high_level(
     tensorboard_dir: str | None = None,
     select: bool = True,
 ) -> HighLevelFit:
-    """The learned high level: the warm start on the demo order (``config.imitation_*``),
-    MaskablePPO for ``config.decisions``, then the better of the two on selection episodes.
+    """The learned high level: the warm start on the demo order (``config.imitation_*``,
+    its DAgger rounds included), MaskablePPO for ``config.decisions``, then the better of
+    the two on selection episodes.
 
     ``config`` is a :class:`~stages.train.config.HighLevelConfig`, ``seeds`` the run's
     :class:`~stages.train.seeds.OptionsSeeds`, ``make_semi(env_seed)`` builds a SemiMdpEnv.
@@ -197,20 +295,21 @@ def fit_high_level(
     policies on two workers at once): ``fit.cloned`` keeps the clone's weights when
     :func:`selection_due`, and ``model`` is the fine-tuned policy.
     """
-    from stages.train.high_level import train_high_level
+    import copy
+
+    from stages.train.high_level import fine_tune, new_high_level_model
 
     semi = make_semi(seeds.high_level_env())
-    teacher, notes = None, []
+    training_seed = seeds.high_level_training()
+    model = new_high_level_model(semi, config, training_seed, tensorboard_dir)
+    notes: list[str] = []
+    cloned = None
     if config.imitation_episodes:
         episodes = seeds.high_level_imitation(config.imitation_episodes)
-        teacher = teacher_rollouts(semi, episodes, config.gamma)
-        notes.append(
-            f"the demo order reached the goal in {teacher.goals}/{teacher.episodes} warm-start "
-            f"episodes ({len(teacher.actions)} decisions cloned, {teacher.masked} masked)"
-        )
-    model, curve, cloned = train_high_level(
-        semi, config, seeds.high_level_training(), tensorboard_dir, teacher
-    )
+        rounds = imitation_rounds(episodes, config.imitation_rounds)
+        _, notes = imitate(model, semi, rounds, config, training_seed)
+        cloned = copy.deepcopy(model.policy.state_dict())
+    curve = fine_tune(model, config)
     fit = HighLevelFit(model, curve, semi.env_steps, notes, cloned=cloned)
     if not selection_due(config, fit):
         fit.cloned = None

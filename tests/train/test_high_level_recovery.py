@@ -308,6 +308,11 @@ def test_each_learned_benchmark_variant_trains_under_the_rule_it_is_named_for() 
     clone = trained["learned_clone_hold"]  # the hold-trained warm start before fine-tuning
     assert clone.decisions == 0 and clone.after_last == "hold"
     assert trained["learned_tuned_hold"].decisions == base.decisions > 0
+    # DAgger: the hold-trained policy with the warm start in two rounds, before and after PPO
+    dagger, dagger_clone = trained["learned_dagger_hold"], trained["learned_dagger_clone_hold"]
+    assert dagger == trained["learned_tuned_hold"].model_copy(update={"imitation_rounds": 2})
+    assert dagger_clone == clone.model_copy(update={"imitation_rounds": 2})
+    assert base.imitation_rounds == 1
     assert not any(settings.masking for settings in trained.values())
     for older in ("learned_scratch", "learned_clone", "learned_tuned_masked"):  # as before
         assert _high_level_settings(older, base).after_last == "decide"

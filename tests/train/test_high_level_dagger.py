@@ -1,0 +1,94 @@
+"""The learned high level's DAgger rounds: how episodes split, how the clone's own choices
+are labelled, and that the rounds are reproducible.
+
+The semi-MDP runs on the scripted task of the recovery tests (options that reach their
+termination at once, a goal of standing still for two steps), so that every label and
+count is known; the real env's rounds are exercised by ``benchmarks/high_level_variants.py``
+(``learned_dagger_hold``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stages.train.config import HighLevelConfig
+from stages.train.high_level import SemiMdpEnv, new_high_level_model
+from stages.train.high_level_imitation import (
+    demo_order,
+    imitate,
+    imitation_rounds,
+    teacher_rollouts,
+)
+from tests.train.test_high_level_recovery import OneStepLibrary, StandStillGoalEnv
+
+
+def scripted_semi() -> SemiMdpEnv:
+    """A, B, C, then the hold meets the goal; four decisions at most."""
+    return SemiMdpEnv(StandStillGoalEnv(), OneStepLibrary(["A", "B", "C"]), max_decisions=4,  # type: ignore[arg-type]
+                      masking=False, after_last="hold", hold_after=3)  # fmt: skip
+
+
+def last_option(obs: np.ndarray, n: int) -> int | None:
+    """The "last option" one-hot of a high-level observation (base size 1 here)."""
+    k = int(np.argmax(obs[1 : 1 + n + 1]))
+    return None if k == n else k
+
+
+def test_the_warm_start_episodes_split_over_the_rounds_in_order() -> None:
+    episodes = list(range(100, 116))
+    assert imitation_rounds(episodes, 1) == [episodes]
+    assert imitation_rounds(episodes, 2) == [episodes[:8], episodes[8:]]
+    assert [len(r) for r in imitation_rounds(episodes[:5], 3)] == [2, 2, 1]
+    assert sum(imitation_rounds(episodes[:5], 3), []) == episodes[:5]
+    for bad in (0, 17):
+        with pytest.raises(ValueError, match=f"{bad} imitation rounds for 16 episodes"):
+            imitation_rounds(episodes, bad)
+    with pytest.raises(ValueError, match="imitation_rounds=3 is more than imitation_episodes=2"):
+        HighLevelConfig(imitation_episodes=2, imitation_rounds=3)
+
+
+def test_the_clones_own_choices_run_and_are_labelled_with_the_demo_order() -> None:
+    semi = scripted_semi()
+    teacher = teacher_rollouts(semi, [1], gamma=1.0)
+    assert teacher.actions.tolist() == [0, 1, 2] and teacher.goals == 1
+    assert teacher.off_order == 0
+    # an actor that runs A every time: the labels say what the demo order does after A
+    acted = teacher_rollouts(semi, [1, 2], gamma=1.0, actor=lambda obs, mask: 0)
+    assert acted.actions.tolist() == [0, 1, 1, 1] * 2
+    # the decision that spends the last of the four holds still, and holding is the goal
+    assert acted.off_order == 6 and acted.goals == 2
+    for obs, label in zip(acted.observations, acted.actions, strict=True):
+        assert last_option(obs, 3) in (None, 0)  # only A ever ran
+        assert label == demo_order(last_option(obs, 3), 3)
+    # the actor's episodes earn what they earned: 4 decisions, then 2 held steps to the goal
+    assert acted.returns.tolist() == [6, 5, 4, 3] * 2
+    both = teacher.joined(acted)
+    assert len(both.actions) == 11 and both.episodes == 3 and both.goals == 3
+    assert both.off_order == 6
+
+
+def test_a_dagger_round_relabels_the_clones_episodes_and_is_reproducible() -> None:
+    config = HighLevelConfig(
+        decisions=0, imitation_episodes=6, imitation_rounds=2, imitation_epochs=100,
+        n_steps=8, batch_size=4,
+    )  # fmt: skip
+    results = []
+    for _ in range(2):
+        semi = scripted_semi()
+        model = new_high_level_model(semi, config, seed=3)
+        rounds = imitation_rounds([11, 12, 13, 14, 15, 16], config.imitation_rounds)
+        data, notes = imitate(model, semi, rounds, config, seed=3)
+        results.append((data, notes, semi.env_steps))
+    (data, notes, steps), (again, notes_again, steps_again) = results
+    assert data.episodes == 6 and notes == notes_again and steps == steps_again
+    assert np.array_equal(data.actions, again.actions)
+    assert np.array_equal(data.observations, again.observations)
+    assert notes[0].startswith("the demo order reached the goal in 3/3")
+    assert notes[1].startswith("DAgger round 1: the clone reached the goal in")
+    # every decision, the teacher's and the clone's, carries the demo order's label
+    for obs, label in zip(data.observations, data.actions, strict=True):
+        assert label == demo_order(last_option(obs, 3), 3)
+    # cloned on both rounds, the policy gives the demo order's choice in every state seen
+    chosen, _ = model.predict(data.observations, deterministic=True)
+    assert chosen.tolist() == data.actions.tolist()
