@@ -28,10 +28,13 @@ manifest's pinned protocol:
   default); their semi-MDP holds as their controller does (since session 18);
 - ``learned_clone_hold``: the warm start alone (no PPO decisions), trained and deployed with
   ``after_last: hold``: what the hold-trained policy is before fine-tuning;
-- ``learned_dagger_hold`` / ``learned_dagger_clone_hold``: ``learned_tuned_hold`` /
-  ``learned_clone_hold`` with a DAgger round (``high_level.imitation_rounds: 2``): the demo
-  order acts in 8 of the 16 warm-start episodes, the clone (sampling) in the other 8, and
-  every state either visits is labelled with the demo order's choice;
+- ``learned_dagger_hold``: ``learned_tuned_hold`` with a DAgger round
+  (``high_level.imitation_rounds: 2``): the demo order acts in 8 of the 16 warm-start
+  episodes, the clone (sampling) in the other 8, and every state either visits is labelled
+  with the demo order's choice;
+- ``learned_dagger_noise_hold`` / ``learned_dagger_noise_clone_hold``: the same with the
+  clone straying in one decision of ten to an option near the demo order's choice
+  (``high_level.imitation_noise: 0.1``), after PPO fine-tuning / before it;
 - ``learned_hold_decide_trained``: the ``hold`` controller on ``learned_tuned``'s policy,
   trained and selected in the semi-MDP that decides on after the last option (how the
   train stage trained the ``hold`` default in session 17);
@@ -82,7 +85,8 @@ VARIANTS = (
     "learned_hold_decide_trained",
     "learned_clone_hold",
     "learned_dagger_hold",
-    "learned_dagger_clone_hold",
+    "learned_dagger_noise_hold",
+    "learned_dagger_noise_clone_hold",
     "chain_recovery",
     "learned_recovery",
     "learned_recovery_hold",
@@ -99,7 +103,8 @@ AFTER_LAST_OF = {
     "learned_hold_decide_trained": ("decide", "hold"),
     "learned_clone_hold": ("hold", "hold"),
     "learned_dagger_hold": ("hold", "hold"),
-    "learned_dagger_clone_hold": ("hold", "hold"),
+    "learned_dagger_noise_hold": ("hold", "hold"),
+    "learned_dagger_noise_clone_hold": ("hold", "hold"),
     "learned_recovery": ("decide", "decide"),
     "learned_recovery_hold": ("hold", "hold"),
 }
@@ -107,11 +112,17 @@ AFTER_LAST_OF = {
 
 #: What else a variant of :data:`AFTER_LAST_OF` changes in the high level's settings: the
 #: clones train no PPO decisions, the DAgger variants split the 16 warm-start episodes into
-#: the demo order's 8 and the clone's own 8, relabelled (``imitation_rounds``).
+#: the demo order's 8 and the clone's own 8, relabelled (``imitation_rounds``), the noisy
+#: ones straying from the clone's choice in one decision of ten (``imitation_noise``).
 _SETTINGS_OF: dict[str, dict[str, Any]] = {
     "learned_clone_hold": {"decisions": 0},
     "learned_dagger_hold": {"imitation_rounds": 2},
-    "learned_dagger_clone_hold": {"imitation_rounds": 2, "decisions": 0},
+    "learned_dagger_noise_hold": {"imitation_rounds": 2, "imitation_noise": 0.1},
+    "learned_dagger_noise_clone_hold": {
+        "imitation_rounds": 2,
+        "imitation_noise": 0.1,
+        "decisions": 0,
+    },
 }
 
 

@@ -189,6 +189,15 @@ class HighLevelConfig(BaseModel):
         "and the policy is cloned again on all rounds' decisions. 1 = plain cloning; same "
         "episodes (env steps) either way.",
     )
+    imitation_noise: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="DAgger rounds: the probability per decision that the acting clone runs "
+        "instead an option up to two places before or after the demo order's choice (a retry, "
+        "a step back, a skipped option), so that the rounds reach the states missed "
+        "terminations leave, which a confident clone never strays into by itself.",
+    )
     imitation_epochs: int = Field(200, ge=1, description="Epochs of cloning the teacher.")
     imitation_learning_rate: float = Field(1e-3, gt=0)
     selection_episodes: int = Field(

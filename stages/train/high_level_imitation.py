@@ -7,7 +7,8 @@ returns, so that PPO's first updates start from sensible advantages), the DAgger
 (Ross et al. 2011: the clone so far acts, sampling its own option distribution, and every
 state it reaches is labelled with the teacher's choice there, so that the clone also learns
 the order in states the teacher never visits, such as after two missed terminations in a
-row), the selection that
+row, which the rounds reach by straying from the clone's choices now and then), the
+selection that
 keeps the fine-tuned policy only when it does at least as well as the cloned one on its own
 seeded episodes, and :func:`fit_high_level`, which does all three. Without the warm start the
 high level starts from a uniform policy over 28 options and, on 256 decisions, learned
@@ -58,8 +59,9 @@ class TeacherData:
         )
 
 
-#: Who chooses the option that runs in a rollout: (high-level observation, mask) -> option.
-Actor = Callable[[np.ndarray, np.ndarray], int]
+#: Who chooses the option that runs in a rollout: (high-level observation, mask, the
+#: teacher's choice there) -> option.
+Actor = Callable[[np.ndarray, np.ndarray, int], int]
 
 
 def teacher_rollouts(
@@ -85,7 +87,7 @@ def teacher_rollouts(
         while not done:
             mask = semi.action_masks()
             label = demo_order(last, n)
-            k = label if actor is None else actor(obs, mask)
+            k = label if actor is None else actor(obs, mask, label)
             off_order += int(k != label)
             decisions.append((obs, label, mask))
             obs, reward, terminated, truncated, info = semi.step(k)
@@ -114,15 +116,29 @@ def teacher_rollouts(
     )
 
 
-def sampling_actor(model: Any, rng: np.random.Generator) -> Actor:
+#: Where a DAgger round's noise moves the demo order's choice k + 1 after option k: back to
+#: k - 1 or k again (a step back, a retry), or on to k + 2 or k + 3 (one or two skipped).
+NOISE_OFFSETS = (-2, -1, 1, 2)
+
+
+def sampling_actor(model: Any, rng: np.random.Generator, noise: float = 0.0) -> Actor:
     """A DAgger round's actor: samples ``model``'s option distribution (within the mask)
     with its own generator, so that the round visits the states near the clone's choices
-    and is the same on every machine whatever else drew from torch's generator."""
+    and is the same on every machine whatever else drew from torch's generator. With
+    probability ``noise`` it runs instead an option near the teacher's choice
+    (:data:`NOISE_OFFSETS`): a well-cloned policy almost never strays by itself, and the
+    states it must still answer, such as those two missed terminations in a row leave (the
+    robot behind the order), are reached only by straying."""
     import torch
 
     policy = model.policy
 
-    def choose(obs: np.ndarray, mask: np.ndarray) -> int:
+    def choose(obs: np.ndarray, mask: np.ndarray, label: int) -> int:
+        if noise and rng.random() < noise:
+            near = [label + d for d in NOISE_OFFSETS if 0 <= label + d < len(mask)]
+            near = [k for k in near if mask[k]]
+            if near:
+                return int(rng.choice(near))
         with torch.no_grad():
             batch = torch.as_tensor(np.asarray(obs, dtype=np.float32)[None], device=policy.device)
             probs = policy.get_distribution(batch).distribution.probs[0].cpu().numpy()
@@ -169,7 +185,7 @@ def imitate(
     ]
     clone_into(model, data, config, seed)
     for r, episodes in enumerate(rounds[1:], start=1):
-        actor = sampling_actor(model, np.random.default_rng([seed, r]))
+        actor = sampling_actor(model, np.random.default_rng([seed, r]), config.imitation_noise)
         acted = teacher_rollouts(semi, episodes, config.gamma, actor)
         data = data.joined(acted)
         clone_into(model, data, config, seed + r)

@@ -18,6 +18,7 @@ from stages.train.high_level_imitation import (
     demo_order,
     imitate,
     imitation_rounds,
+    sampling_actor,
     teacher_rollouts,
 )
 from tests.train.test_high_level_recovery import OneStepLibrary, StandStillGoalEnv
@@ -54,7 +55,7 @@ def test_the_clones_own_choices_run_and_are_labelled_with_the_demo_order() -> No
     assert teacher.actions.tolist() == [0, 1, 2] and teacher.goals == 1
     assert teacher.off_order == 0
     # an actor that runs A every time: the labels say what the demo order does after A
-    acted = teacher_rollouts(semi, [1, 2], gamma=1.0, actor=lambda obs, mask: 0)
+    acted = teacher_rollouts(semi, [1, 2], gamma=1.0, actor=lambda obs, mask, label: 0)
     assert acted.actions.tolist() == [0, 1, 1, 1] * 2
     # the decision that spends the last of the four holds still, and holding is the goal
     assert acted.off_order == 6 and acted.goals == 2
@@ -92,3 +93,20 @@ def test_a_dagger_round_relabels_the_clones_episodes_and_is_reproducible() -> No
     # cloned on both rounds, the policy gives the demo order's choice in every state seen
     chosen, _ = model.predict(data.observations, deterministic=True)
     assert chosen.tolist() == data.actions.tolist()
+
+
+def test_the_rounds_noise_runs_options_near_the_demo_orders_choice() -> None:
+    semi = scripted_semi()
+    model = new_high_level_model(semi, HighLevelConfig(n_steps=8, batch_size=4), seed=0)
+    obs, mask = semi.reset(seed=0)[0], np.ones(3, dtype=bool)
+    strays = sampling_actor(model, np.random.default_rng(0), noise=1.0)
+    # after A (label B): a retry of A or a skip to C, never the demo order's B
+    assert {strays(obs, mask, 1) for _ in range(40)} == {0, 2}
+    assert {strays(obs, np.array([True, True, False]), 1) for _ in range(20)} == {0}
+    # masks rule out every neighbour: the clone's own distribution decides
+    assert strays(obs, np.array([False, True, False]), 1) == 1
+    plain = sampling_actor(model, np.random.default_rng(0))
+    again = sampling_actor(model, np.random.default_rng(0))
+    picks = [plain(obs, mask, 1) for _ in range(30)]
+    assert picks == [again(obs, mask, 1) for _ in range(30)]  # its own generator
+    assert set(picks) <= {0, 1, 2} and len(set(picks)) > 1  # the untrained policy's spread

@@ -309,9 +309,10 @@ def test_each_learned_benchmark_variant_trains_under_the_rule_it_is_named_for() 
     assert clone.decisions == 0 and clone.after_last == "hold"
     assert trained["learned_tuned_hold"].decisions == base.decisions > 0
     # DAgger: the hold-trained policy with the warm start in two rounds, before and after PPO
-    dagger, dagger_clone = trained["learned_dagger_hold"], trained["learned_dagger_clone_hold"]
+    dagger, noisy = trained["learned_dagger_hold"], trained["learned_dagger_noise_hold"]
     assert dagger == trained["learned_tuned_hold"].model_copy(update={"imitation_rounds": 2})
-    assert dagger_clone == clone.model_copy(update={"imitation_rounds": 2})
+    assert noisy == dagger.model_copy(update={"imitation_noise": 0.1})
+    assert trained["learned_dagger_noise_clone_hold"] == noisy.model_copy(update={"decisions": 0})
     assert base.imitation_rounds == 1
     assert not any(settings.masking for settings in trained.values())
     for older in ("learned_scratch", "learned_clone", "learned_tuned_masked"):  # as before
