@@ -198,6 +198,15 @@ class HighLevelConfig(BaseModel):
         "a step back, a skipped option), so that the rounds reach the states missed "
         "terminations leave, which a confident clone never strays into by itself.",
     )
+    imitation_state_swap: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="Share of each cloning minibatch whose env observation is swapped for "
+        "another decision's (the option that ran last and its missed flag kept, and so the "
+        "demo order's choice): the order depends on the last option alone, and a clone that "
+        "reads the robot's position as the phase picks an earlier option where one overshot.",
+    )
     imitation_epochs: int = Field(200, ge=1, description="Epochs of cloning the teacher.")
     imitation_learning_rate: float = Field(1e-3, gt=0)
     selection_episodes: int = Field(

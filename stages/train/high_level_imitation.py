@@ -8,6 +8,7 @@ returns, so that PPO's first updates start from sensible advantages), the DAgger
 state it reaches is labelled with the teacher's choice there, so that the clone also learns
 the order in states the teacher never visits, such as after two missed terminations in a
 row, which the rounds reach by straying from the clone's choices now and then), the
+swapped states that teach the clone that the order depends on the last option alone, the
 selection that
 keeps the fine-tuned policy only when it does at least as well as the cloned one on its own
 seeded episodes, and :func:`fit_high_level`, which does all three. Without the warm start the
@@ -43,6 +44,7 @@ class TeacherData:
     goals: int
     episodes: int
     masked: int  # teacher decisions the masks forbade (taken, not cloned)
+    base_size: int  # the env observation's length: the rest says which option ran last
     off_order: int = 0  # decisions where the actor (a DAgger round's clone) chose otherwise
 
     def joined(self, other: TeacherData) -> TeacherData:
@@ -55,6 +57,7 @@ class TeacherData:
             goals=self.goals + other.goals,
             episodes=self.episodes + other.episodes,
             masked=self.masked + other.masked,
+            base_size=self.base_size,
             off_order=self.off_order + other.off_order,
         )
 
@@ -112,6 +115,7 @@ def teacher_rollouts(
         goals=goals,
         episodes=len(seeds),
         masked=masked,
+        base_size=int(semi.task_env.observation_space.shape[0]),
         off_order=off_order,
     )
 
@@ -169,6 +173,7 @@ def clone_into(model: Any, data: TeacherData, config: Any, seed: int) -> float:
         batch_size=config.batch_size,
         learning_rate=config.imitation_learning_rate,
         seed=seed,
+        state_swap=config.imitation_state_swap,
     )
 
 
@@ -198,13 +203,25 @@ def imitate(
 
 
 def clone_teacher(
-    model: Any, data: TeacherData, *, epochs: int, batch_size: int, learning_rate: float, seed: int
+    model: Any,
+    data: TeacherData,
+    *,
+    epochs: int,
+    batch_size: int,
+    learning_rate: float,
+    seed: int,
+    state_swap: float = 0.0,
 ) -> float:
     """Fit the policy's option distribution to the teacher (cross-entropy), then its critic
     to the teacher's returns; returns the final cross-entropy.
 
     The distribution is the unmasked one: where the masks allow only the teacher's option,
     the masked cross-entropy is zero whatever the policy, and the clone would learn nothing.
+    ``state_swap`` is the share of each minibatch whose env observation is swapped for that
+    of a decision drawn at random (the option one-hot and the missed flag kept, and so the
+    label): the demo order's choice depends on the option that ran last alone, and a clone
+    that also reads the robot's position as the phase chooses an earlier option wherever an
+    option overshot (``stepping-full`` seed 0). The critic keeps the true states.
     """
     import torch
 
@@ -217,8 +234,16 @@ def clone_teacher(
     actions = torch.as_tensor(data.actions, device=policy.device)
     params = [p for name, p in policy.named_parameters() if not is_critic(name)]
 
+    swaps = torch.Generator().manual_seed(seed + 2)
+
     def batch_loss(idx: torch.Tensor) -> torch.Tensor:
-        return -policy.get_distribution(obs[idx]).log_prob(actions[idx]).mean()
+        rows = obs[idx]
+        if state_swap:
+            other = torch.randint(len(obs), (len(idx),), generator=swaps).to(obs.device)
+            swap = (torch.rand(len(idx), generator=swaps) < state_swap).to(obs.device)
+            rows = rows.clone()
+            rows[swap, : data.base_size] = obs[other[swap], : data.base_size]
+        return -policy.get_distribution(rows).log_prob(actions[idx]).mean()
 
     policy.set_training_mode(True)
     loss_value = minibatch_fit(
