@@ -35,10 +35,11 @@ manifest's pinned protocol:
 - ``learned_dagger_noise_hold`` / ``learned_dagger_noise_clone_hold``: the same with the
   clone straying in one decision of ten to an option near the demo order's choice
   (``high_level.imitation_noise: 0.1``), after PPO fine-tuning / before it;
-- ``learned_swap_hold`` / ``learned_swap_clone_hold``: ``learned_tuned_hold`` /
-  ``learned_clone_hold`` cloned with half of each minibatch's env observations swapped for
-  other decisions' (``high_level.imitation_state_swap: 0.5``): the demo order's choice
-  depends on the last option alone, and the clone learns that;
+- ``learned_synthetic_hold`` / ``learned_synthetic_clone_hold``: ``learned_tuned_hold`` /
+  ``learned_clone_hold`` cloned with half of each minibatch synthetic decisions (a random
+  decision's observation, a random last option, the demo order's choice after it;
+  ``high_level.imitation_synthetic: 0.5``): the demo order's choice depends on the last
+  option alone, and the clone learns that for every option;
 - ``learned_hold_decide_trained``: the ``hold`` controller on ``learned_tuned``'s policy,
   trained and selected in the semi-MDP that decides on after the last option (how the
   train stage trained the ``hold`` default in session 17);
@@ -91,8 +92,8 @@ VARIANTS = (
     "learned_dagger_hold",
     "learned_dagger_noise_hold",
     "learned_dagger_noise_clone_hold",
-    "learned_swap_hold",
-    "learned_swap_clone_hold",
+    "learned_synthetic_hold",
+    "learned_synthetic_clone_hold",
     "chain_recovery",
     "learned_recovery",
     "learned_recovery_hold",
@@ -111,8 +112,8 @@ AFTER_LAST_OF = {
     "learned_dagger_hold": ("hold", "hold"),
     "learned_dagger_noise_hold": ("hold", "hold"),
     "learned_dagger_noise_clone_hold": ("hold", "hold"),
-    "learned_swap_hold": ("hold", "hold"),
-    "learned_swap_clone_hold": ("hold", "hold"),
+    "learned_synthetic_hold": ("hold", "hold"),
+    "learned_synthetic_clone_hold": ("hold", "hold"),
     "learned_recovery": ("decide", "decide"),
     "learned_recovery_hold": ("hold", "hold"),
 }
@@ -122,7 +123,8 @@ AFTER_LAST_OF = {
 #: clones train no PPO decisions, the DAgger variants split the 16 warm-start episodes into
 #: the demo order's 8 and the clone's own 8, relabelled (``imitation_rounds``), the noisy
 #: ones straying from the clone's choice in one decision of ten (``imitation_noise``); the
-#: swap variants clone half of each minibatch on swapped states (``imitation_state_swap``).
+#: synthetic variants clone half of each minibatch on synthetic decisions
+#: (``imitation_synthetic``).
 _SETTINGS_OF: dict[str, dict[str, Any]] = {
     "learned_clone_hold": {"decisions": 0},
     "learned_dagger_hold": {"imitation_rounds": 2},
@@ -132,8 +134,8 @@ _SETTINGS_OF: dict[str, dict[str, Any]] = {
         "imitation_noise": 0.1,
         "decisions": 0,
     },
-    "learned_swap_hold": {"imitation_state_swap": 0.5},
-    "learned_swap_clone_hold": {"imitation_state_swap": 0.5, "decisions": 0},
+    "learned_synthetic_hold": {"imitation_synthetic": 0.5},
+    "learned_synthetic_clone_hold": {"imitation_synthetic": 0.5, "decisions": 0},
 }
 
 

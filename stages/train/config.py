@@ -198,14 +198,15 @@ class HighLevelConfig(BaseModel):
         "a step back, a skipped option), so that the rounds reach the states missed "
         "terminations leave, which a confident clone never strays into by itself.",
     )
-    imitation_state_swap: float = Field(
+    imitation_synthetic: float = Field(
         0.0,
         ge=0,
         le=1,
-        description="Share of each cloning minibatch whose env observation is swapped for "
-        "another decision's (the option that ran last and its missed flag kept, and so the "
-        "demo order's choice): the order depends on the last option alone, and a clone that "
-        "reads the robot's position as the phase picks an earlier option where one overshot.",
+        description="Share of each cloning minibatch replaced by synthetic decisions: a random "
+        "decision's env observation with a random last option and missed flag, labelled with "
+        "the demo order's choice after that option. The order depends on the last option "
+        "alone; the teacher's episodes alone teach the clone to read the robot's position as "
+        "the phase, and never show it the states after the last option missed.",
     )
     imitation_epochs: int = Field(200, ge=1, description="Epochs of cloning the teacher.")
     imitation_learning_rate: float = Field(1e-3, gt=0)

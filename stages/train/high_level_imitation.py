@@ -8,7 +8,7 @@ returns, so that PPO's first updates start from sensible advantages), the DAgger
 state it reaches is labelled with the teacher's choice there, so that the clone also learns
 the order in states the teacher never visits, such as after two missed terminations in a
 row, which the rounds reach by straying from the clone's choices now and then), the
-swapped states that teach the clone that the order depends on the last option alone, the
+synthetic decisions that teach the clone that the order depends on the last option alone, the
 selection that
 keeps the fine-tuned policy only when it does at least as well as the cloned one on its own
 seeded episodes, and :func:`fit_high_level`, which does all three. Without the warm start the
@@ -173,7 +173,7 @@ def clone_into(model: Any, data: TeacherData, config: Any, seed: int) -> float:
         batch_size=config.batch_size,
         learning_rate=config.imitation_learning_rate,
         seed=seed,
-        state_swap=config.imitation_state_swap,
+        synthetic=config.imitation_synthetic,
     )
 
 
@@ -210,18 +210,21 @@ def clone_teacher(
     batch_size: int,
     learning_rate: float,
     seed: int,
-    state_swap: float = 0.0,
+    synthetic: float = 0.0,
 ) -> float:
     """Fit the policy's option distribution to the teacher (cross-entropy), then its critic
     to the teacher's returns; returns the final cross-entropy.
 
     The distribution is the unmasked one: where the masks allow only the teacher's option,
     the masked cross-entropy is zero whatever the policy, and the clone would learn nothing.
-    ``state_swap`` is the share of each minibatch whose env observation is swapped for that
-    of a decision drawn at random (the option one-hot and the missed flag kept, and so the
-    label): the demo order's choice depends on the option that ran last alone, and a clone
-    that also reads the robot's position as the phase chooses an earlier option wherever an
-    option overshot (``stepping-full`` seed 0). The critic keeps the true states.
+    ``synthetic`` is the share of each minibatch replaced by synthetic decisions: the env
+    observation of a decision drawn at random with a last option (or none) and a missed flag
+    drawn at random, labelled with the demo order's choice after that option. The order
+    depends on the option that ran last alone; a clone of the teacher's episodes alone also
+    reads the robot's position as the phase, and chooses an earlier option wherever an
+    option overshot or stopped short, and it has never seen the states after the tree's last
+    option missed its termination, where the deployed policy decides
+    (``stepping-full`` seeds 0 and 3). The critic keeps the true states.
     """
     import torch
 
@@ -234,16 +237,28 @@ def clone_teacher(
     actions = torch.as_tensor(data.actions, device=policy.device)
     params = [p for name, p in policy.named_parameters() if not is_critic(name)]
 
-    swaps = torch.Generator().manual_seed(seed + 2)
+    draws = torch.Generator().manual_seed(seed + 2)
+    base, n = data.base_size, int(model.action_space.n)
+    missed_flag = data.observations.shape[1] == base + n + 2
 
     def batch_loss(idx: torch.Tensor) -> torch.Tensor:
-        rows = obs[idx]
-        if state_swap:
-            other = torch.randint(len(obs), (len(idx),), generator=swaps).to(obs.device)
-            swap = (torch.rand(len(idx), generator=swaps) < state_swap).to(obs.device)
-            rows = rows.clone()
-            rows[swap, : data.base_size] = obs[other[swap], : data.base_size]
-        return -policy.get_distribution(rows).log_prob(actions[idx]).mean()
+        rows, labels = obs[idx], actions[idx]
+        if synthetic:
+            made = torch.rand(len(idx), generator=draws) < synthetic
+            m = int(made.sum())
+            if m:
+                other = torch.randint(len(obs), (m,), generator=draws)
+                last = torch.randint(n + 1, (m,), generator=draws)  # n: no option ran yet
+                fake = obs[other].clone()
+                fake[:, base : base + n + 1] = torch.nn.functional.one_hot(last, n + 1).float()
+                if missed_flag:
+                    flag = (torch.rand(m, generator=draws) < 0.5) & (last < n)
+                    fake[:, base + n + 1] = flag.float()
+                rows, labels = rows.clone(), labels.clone()
+                rows[made] = fake.to(obs.device)
+                after = torch.where(last == n, 0, torch.clamp(last + 1, max=n - 1))  # demo_order
+                labels[made] = after.to(labels.device)
+        return -policy.get_distribution(rows).log_prob(labels).mean()
 
     policy.set_training_mode(True)
     loss_value = minibatch_fit(

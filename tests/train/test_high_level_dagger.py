@@ -1,6 +1,6 @@
 """The learned high level's warm start beyond plain cloning: the DAgger rounds (how episodes
 split, how the clone's own choices are labelled, their noise, that they are reproducible)
-and the swapped states that make the clone follow the option that ran last.
+and the synthetic decisions that make the clone follow the option that ran last.
 
 The semi-MDP runs on the scripted task of the recovery tests (options that reach their
 termination at once, a goal of standing still for two steps), so that every label and
@@ -115,11 +115,12 @@ def test_the_rounds_noise_runs_options_near_the_demo_orders_choice() -> None:
     assert set(picks) <= {0, 1, 2} and len(set(picks)) > 1  # the untrained policy's spread
 
 
-def phase_teacher(base_size: int = 1) -> TeacherData:
+def phase_teacher() -> TeacherData:
     """The demo order's decisions where the env observation (x = 5 x the phase) tells the
-    phase as well as the one-hot does: None -> A, A -> B, B -> C, C -> C."""
+    phase as well as the one-hot does: None -> A, A -> B, B -> C; the episodes end with C,
+    so no decision ever comes after it."""
     rows, labels = [], []
-    for phase, last in enumerate([None, 0, 1, 2]):
+    for phase, last in enumerate([None, 0, 1]):
         for _ in range(8):
             onehot = np.zeros(4, dtype=np.float32)
             onehot[3 if last is None else last] = 1.0
@@ -128,23 +129,26 @@ def phase_teacher(base_size: int = 1) -> TeacherData:
     n = len(rows)
     return TeacherData(
         observations=np.asarray(rows), actions=np.asarray(labels), masks=np.ones((n, 3), bool),
-        returns=np.zeros(n, np.float32), goals=0, episodes=1, masked=0, base_size=base_size,
+        returns=np.zeros(n, np.float32), goals=0, episodes=1, masked=0, base_size=1,
     )  # fmt: skip
 
 
-def test_swapped_states_teach_the_clone_that_the_order_depends_on_the_last_option() -> None:
+def test_synthetic_decisions_teach_the_clone_the_order_after_every_option() -> None:
     config = HighLevelConfig(n_steps=8, batch_size=8)
     teacher = phase_teacher()
+    # every last option (C, which no decision came after, too), missed or not, with the
+    # position of every phase: options that overshot or stopped short
+    grid = np.array(
+        [np.concatenate([[x], np.eye(4)[k], [missed]]) for k in range(4) for missed in (0, 1)
+         for x in (0.0, 5.0, 10.0)], dtype=np.float32,
+    )  # fmt: skip
+    expected = [demo_order(None if k == 3 else k, 3) for k in range(4) for _ in range(6)]
     answers = {}
-    for swap in (0.0, 0.5):
+    for synthetic in (0.0, 0.5):
         model = new_high_level_model(scripted_semi(), config, seed=1)
         clone_teacher(model, teacher, epochs=300, batch_size=8, learning_rate=1e-3, seed=1,
-                      state_swap=swap)  # fmt: skip
-        # every one-hot with the position of every phase: an option that overshot or fell short
-        grid = np.array([np.concatenate([[x], row[1:]]) for row in teacher.observations[::8]
-                         for x in (0.0, 5.0, 10.0, 15.0)], dtype=np.float32)  # fmt: skip
+                      synthetic=synthetic)  # fmt: skip
         chosen, _ = model.predict(grid, deterministic=True)
-        answers[swap] = chosen.tolist()
-    expected = [label for label in teacher.actions[::8].tolist() for _ in range(4)]
+        answers[synthetic] = chosen.tolist()
     assert answers[0.5] == expected
-    assert answers[0.0] != expected  # read the position as the phase somewhere
+    assert answers[0.0] != expected  # read the position as the phase, or guessed after C

@@ -313,6 +313,9 @@ def test_each_learned_benchmark_variant_trains_under_the_rule_it_is_named_for() 
     assert dagger == trained["learned_tuned_hold"].model_copy(update={"imitation_rounds": 2})
     assert noisy == dagger.model_copy(update={"imitation_noise": 0.1})
     assert trained["learned_dagger_noise_clone_hold"] == noisy.model_copy(update={"decisions": 0})
+    swap = trained["learned_synthetic_hold"]
+    assert swap == trained["learned_tuned_hold"].model_copy(update={"imitation_synthetic": 0.5})
+    assert trained["learned_synthetic_clone_hold"] == swap.model_copy(update={"decisions": 0})
     assert base.imitation_rounds == 1
     assert not any(settings.masking for settings in trained.values())
     for older in ("learned_scratch", "learned_clone", "learned_tuned_masked"):  # as before
