@@ -39,7 +39,11 @@ manifest's pinned protocol:
   ``learned_clone_hold`` cloned with half of each minibatch synthetic decisions (a random
   decision's observation, a random last option, the demo order's choice after it;
   ``high_level.imitation_synthetic: 0.5``): the demo order's choice depends on the last
-  option alone, and the clone learns that for every option;
+  option alone, and the clone learns that for every option (0.5 is the default since
+  session 19, so these are ``learned_tuned_hold`` / ``learned_clone_hold`` on a manifest
+  that does not set it);
+- ``learned_episodes_only_hold``: ``learned_tuned_hold`` cloned on the teacher's episodes
+  alone (``high_level.imitation_synthetic: 0``, the way until session 19);
 - ``learned_hold_decide_trained``: the ``hold`` controller on ``learned_tuned``'s policy,
   trained and selected in the semi-MDP that decides on after the last option (how the
   train stage trained the ``hold`` default in session 17);
@@ -94,6 +98,7 @@ VARIANTS = (
     "learned_dagger_noise_clone_hold",
     "learned_synthetic_hold",
     "learned_synthetic_clone_hold",
+    "learned_episodes_only_hold",
     "chain_recovery",
     "learned_recovery",
     "learned_recovery_hold",
@@ -114,6 +119,7 @@ AFTER_LAST_OF = {
     "learned_dagger_noise_clone_hold": ("hold", "hold"),
     "learned_synthetic_hold": ("hold", "hold"),
     "learned_synthetic_clone_hold": ("hold", "hold"),
+    "learned_episodes_only_hold": ("hold", "hold"),
     "learned_recovery": ("decide", "decide"),
     "learned_recovery_hold": ("hold", "hold"),
 }
@@ -136,6 +142,7 @@ _SETTINGS_OF: dict[str, dict[str, Any]] = {
     },
     "learned_synthetic_hold": {"imitation_synthetic": 0.5},
     "learned_synthetic_clone_hold": {"imitation_synthetic": 0.5, "decisions": 0},
+    "learned_episodes_only_hold": {"imitation_synthetic": 0.0},
 }
 
 

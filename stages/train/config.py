@@ -199,14 +199,16 @@ class HighLevelConfig(BaseModel):
         "terminations leave, which a confident clone never strays into by itself.",
     )
     imitation_synthetic: float = Field(
-        0.0,
+        0.5,
         ge=0,
         le=1,
         description="Share of each cloning minibatch replaced by synthetic decisions: a random "
         "decision's env observation with a random last option and missed flag, labelled with "
         "the demo order's choice after that option. The order depends on the last option "
         "alone; the teacher's episodes alone teach the clone to read the robot's position as "
-        "the phase, and never show it the states after the last option missed.",
+        "the phase, and never show it the states after the last option missed. 0 = the "
+        "teacher's episodes alone (the way until session 19; README, 'The clone that follows "
+        "the last option').",
     )
     imitation_epochs: int = Field(200, ge=1, description="Epochs of cloning the teacher.")
     imitation_learning_rate: float = Field(1e-3, gt=0)

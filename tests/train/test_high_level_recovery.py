@@ -315,7 +315,10 @@ def test_each_learned_benchmark_variant_trains_under_the_rule_it_is_named_for() 
     assert trained["learned_dagger_noise_clone_hold"] == noisy.model_copy(update={"decisions": 0})
     swap = trained["learned_synthetic_hold"]
     assert swap == trained["learned_tuned_hold"].model_copy(update={"imitation_synthetic": 0.5})
+    assert base.imitation_synthetic == 0.5  # the default since session 19
     assert trained["learned_synthetic_clone_hold"] == swap.model_copy(update={"decisions": 0})
+    plain = trained["learned_episodes_only_hold"]
+    assert plain == swap.model_copy(update={"imitation_synthetic": 0.0})
     assert base.imitation_rounds == 1
     assert not any(settings.masking for settings in trained.values())
     for older in ("learned_scratch", "learned_clone", "learned_tuned_masked"):  # as before
