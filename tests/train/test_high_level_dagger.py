@@ -24,7 +24,7 @@ from stages.train.high_level_imitation import (
     sampling_actor,
     teacher_rollouts,
 )
-from tests.train.test_high_level_recovery import OneStepLibrary, StandStillGoalEnv
+from tests.train.scripted_options import OneStepLibrary, StandStillGoalEnv
 
 
 def scripted_semi() -> SemiMdpEnv:
