@@ -1,19 +1,16 @@
 """The learned high level's warm start and its choice between warm start and fine-tuning.
 
 Owns: rolling out the demonstration's option order (the tree's order: after option k comes
-k + 1) as a teacher in the semi-MDP, cloning it into the MaskablePPO policy (cross-entropy on
-the unmasked option distribution, then the critic fitted to the teacher's discounted
-returns, so that PPO's first updates start from sensible advantages), the DAgger rounds
-(Ross et al. 2011: the clone so far acts, sampling its own option distribution, and every
-state it reaches is labelled with the teacher's choice there, so that the clone also learns
-the order in states the teacher never visits, such as after two missed terminations in a
-row, which the rounds reach by straying from the clone's choices now and then), the
-synthetic decisions that teach the clone that the order depends on the last option alone, the
-selection that
-keeps the fine-tuned policy only when it does at least as well as the cloned one on its own
-seeded episodes, and :func:`fit_high_level`, which does all three. Without the warm start the
-high level starts from a uniform policy over 28 options and, on 256 decisions, learned
-almost nothing (goal rate 0.04 over five training seeds; with it 0.64, the chain's rate:
+k + 1) as a teacher in the semi-MDP; cloning it into the MaskablePPO policy (cross-entropy on
+the unmasked option distribution, with synthetic decisions that teach the clone that the
+order depends on the last option alone, then the critic fitted to the teacher's discounted
+returns, so that PPO's first updates start from sensible advantages); the DAgger rounds
+(Ross et al. 2011: the clone so far acts, straying now and then, and every state it reaches
+is labelled with the teacher's choice there); the selection that keeps the fine-tuned
+policy only when it does at least as well as the cloned one on its own seeded episodes;
+and :func:`fit_high_level`, which does all of it. Without the warm start the high level
+starts from a uniform policy over 28 options and, on 256 decisions, learned almost nothing
+(goal rate 0.04 over five training seeds; with it 0.64, the chain's rate:
 ``benchmarks/high_level_variants.py``).
 """
 
