@@ -15,7 +15,7 @@ import math
 import os
 from abc import ABC, abstractmethod
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -630,19 +630,17 @@ def train_high_level(
     config: Any,
     seed: int,
     tensorboard_dir: str | None = None,
-    teacher: Any = None,
+    warm_start: Callable[[Any], None] | None = None,
 ) -> tuple[Any, list[dict[str, float]], dict[str, Any] | None]:
-    """MaskablePPO on the semi-MDP, warm-started by cloning ``teacher`` (a
-    :class:`~stages.train.high_level_imitation.TeacherData`) when given; returns (model,
-    curve rows, the cloned policy's weights before fine-tuning or None). The train stage's
-    way, with DAgger rounds, is :func:`~stages.train.high_level_imitation.fit_high_level`."""
+    """MaskablePPO on the semi-MDP, warm-started by ``warm_start(model)`` when given (the
+    train stage's: :func:`~stages.train.high_level_imitation.fit_high_level`), then
+    fine-tuned; returns (model, curve rows, the warm-started weights before fine-tuning or
+    None)."""
     import copy
-
-    from stages.train.high_level_imitation import clone_into
 
     model = new_high_level_model(env, config, seed, tensorboard_dir)
     cloned = None
-    if teacher is not None:
-        clone_into(model, teacher, config, seed)
+    if warm_start is not None:
+        warm_start(model)
         cloned = copy.deepcopy(model.policy.state_dict())
     return model, fine_tune(model, config), cloned

@@ -237,6 +237,8 @@ def clone_teacher(
     draws = torch.Generator().manual_seed(seed + 2)
     base, n = data.base_size, int(model.action_space.n)
     missed_flag = data.observations.shape[1] == base + n + 2
+    # the teacher's choice after each option, and at index n after none
+    order_after = torch.tensor([demo_order(k, n) for k in range(n)] + [demo_order(None, n)])
 
     def batch_loss(idx: torch.Tensor) -> torch.Tensor:
         rows, labels = obs[idx], actions[idx]
@@ -253,8 +255,7 @@ def clone_teacher(
                     fake[:, base + n + 1] = flag.float()
                 rows, labels = rows.clone(), labels.clone()
                 rows[made] = fake.to(obs.device)
-                after = torch.where(last == n, 0, torch.clamp(last + 1, max=n - 1))  # demo_order
-                labels[made] = after.to(labels.device)
+                labels[made] = order_after[last].to(labels.device)
         return -policy.get_distribution(rows).log_prob(labels).mean()
 
     policy.set_training_mode(True)
@@ -348,21 +349,22 @@ def fit_high_level(
     policies on two workers at once): ``fit.cloned`` keeps the clone's weights when
     :func:`selection_due`, and ``model`` is the fine-tuned policy.
     """
-    import copy
-
-    from stages.train.high_level import fine_tune, new_high_level_model
+    from stages.train.high_level import train_high_level
 
     semi = make_semi(seeds.high_level_env())
     training_seed = seeds.high_level_training()
-    model = new_high_level_model(semi, config, training_seed, tensorboard_dir)
     notes: list[str] = []
-    cloned = None
+    warm_start = None
     if config.imitation_episodes:
         episodes = seeds.high_level_imitation(config.imitation_episodes)
         rounds = imitation_rounds(episodes, config.imitation_rounds)
-        _, notes = imitate(model, semi, rounds, config, training_seed)
-        cloned = copy.deepcopy(model.policy.state_dict())
-    curve = fine_tune(model, config)
+
+        def warm_start(model: Any) -> None:
+            notes.extend(imitate(model, semi, rounds, config, training_seed)[1])
+
+    model, curve, cloned = train_high_level(
+        semi, config, training_seed, tensorboard_dir, warm_start
+    )
     fit = HighLevelFit(model, curve, semi.env_steps, notes, cloned=cloned)
     if not selection_due(config, fit):
         fit.cloned = None

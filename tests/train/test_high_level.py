@@ -200,7 +200,7 @@ def test_a_travel_only_retry_reruns_a_drive_that_stopped_short_and_not_an_arm_po
 
 
 def test_the_warm_start_clones_the_demo_order_into_the_learned_high_level(cloned) -> None:
-    from stages.train.high_level_imitation import demo_order, teacher_rollouts
+    from stages.train.high_level_imitation import clone_into, demo_order, teacher_rollouts
 
     library, task_env, _, _ = cloned
     # no masks: they may forbid the teacher's next option where a link fell short
@@ -216,7 +216,9 @@ def test_the_warm_start_clones_the_demo_order_into_the_learned_high_level(cloned
         last = int(np.argmax(onehot))
         assert action == demo_order(None if last == len(library) else last, len(library))
     config = HighLevelConfig(decisions=0, n_steps=12, batch_size=6, imitation_epochs=300)
-    model, curve, cloned_weights = train_high_level(semi, config, seed=0, teacher=teacher)
+    model, curve, cloned_weights = train_high_level(
+        semi, config, seed=0, warm_start=lambda m: clone_into(m, teacher, config, 0)
+    )
     assert curve == [] and cloned_weights is not None  # no fine-tuning: the clone itself
     controller = LearnedController(library, model, masking=False, mask_ratio=1.5, max_decisions=6)
     run_until_done(controller, task_env, seed=9)
